@@ -1,0 +1,1 @@
+"""act_eval_orchestrator."""

@@ -1,0 +1,1 @@
+"""act_policy_node."""

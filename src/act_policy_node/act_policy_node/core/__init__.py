@@ -1,0 +1,1 @@
+"""Pure-Python core: imports no rclpy and no message types."""

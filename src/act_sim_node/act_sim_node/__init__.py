@@ -1,0 +1,1 @@
+"""act_sim_node."""
