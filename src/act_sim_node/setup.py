@@ -18,12 +18,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "sim",
-            "=",
-            "act_sim_node.node:main",
-            "act-sim",
-            "=",
-            "act_sim_node.cli:main",
+            "sim = act_sim_node.node:main",
+            "act-sim = act_sim_node.cli:main",
         ],
     },
 )

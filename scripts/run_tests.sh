@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The test suite: package core tests (plain pytest, no ROS) and cross-package tests with real
+# node processes. Each run gets its own ROS_DOMAIN_ID (tests/conftest.py) so runs never cross.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+export PYTHONHASHSEED=0
+exec python -m pytest -q -p no:cacheprovider --timeout=900 \
+  src/act_sim_node/test src/act_policy_node/test src/act_eval_orchestrator/test tests "$@"
