@@ -13,6 +13,13 @@ export AMENT_PREFIX_PATH="$_ACT_ROOT/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PA
 # shellcheck disable=SC1091
 source "$_ACT_ROOT/install/setup.bash"
 export ACT_HARNESS_ROOT="$_ACT_ROOT"
+# The CLIs (act-sim, act-policy, act-eval) are installed where `ros2 run` looks for
+# executables (install/<pkg>/lib/<pkg>); put them on PATH too.
+for _act_lib in "$_ACT_ROOT"/install/act_*/lib/act_*; do
+  case ":$PATH:" in *":$_act_lib:"*) ;; *) PATH="$_act_lib:$PATH" ;; esac
+done
+export PATH
+unset _act_lib
 # Headless MuJoCo rendering on CPU (set MUJOCO_GL=egl to try EGL instead).
 export MUJOCO_GL="${MUJOCO_GL:-osmesa}"
 export PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-$MUJOCO_GL}"

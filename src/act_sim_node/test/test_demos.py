@@ -1,0 +1,69 @@
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from act_sim_node.core.config import SimConfig
+from act_sim_node.core.demos import DemoRecorder, generate_demos, plan_attempt
+from act_sim_node.core.hdf5_io import read_episode
+
+
+@pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
+def test_scripted_demos_succeed_and_reward_stages_follow_the_waypoints(task):
+    """A reduced count of the 50-episode target (>= 95% kept): 10 attempts per task."""
+    recorder = DemoRecorder(SimConfig(task=task, cameras=[]))
+    results = [recorder.record(k, *plan_attempt(task, 123, k, planted=False)) for k in range(10)]
+    assert sum(r.success for r in results) >= 9
+    for r in results:
+        if not r.success:
+            continue
+        first = [int(np.argmax(r.rewards >= s)) + 1 for s in range(1, 5)]
+        assert first == sorted(first)
+        if task == "transfer_cube":
+            # right gripper reaches the cube after its approach waypoint (t=90); the left
+            # touches it only once the right has carried it toward the meeting point (t>=200).
+            assert first[0] > 90 and first[2] > 200
+        else:
+            # both grasps close between t=170 and 220; the peg meets the socket after t=285.
+            assert first[0] > 170 and first[2] > 285
+
+
+def test_generate_demos_layout_manifest_and_no_overwrite(tmp_path):
+    cfg = SimConfig(task="transfer_cube", cameras=["top"], image_height_px=24, image_width_px=32,
+                    episode_length_steps=400)
+    out = tmp_path / "ds"
+    manifest = generate_demos(cfg, episodes=2, seed=5, out_dir=out, workers=1, progress=False)
+    assert manifest["kept"] == 2 and manifest["attempts"] >= 2
+    assert manifest["attempts"] == manifest["kept"] + len(manifest["rejected"])
+    on_disk = json.loads((out / "manifest.json").read_text())
+    assert on_disk["content_hash"] == manifest["content_hash"]
+    with h5py.File(out / "episode_0.hdf5", "r") as f:
+        assert bool(f.attrs["sim"]) is True
+        assert f["/observations/qpos"].shape == (400, 14)
+        assert f["/observations/qvel"].shape == (400, 14)
+        assert f["/observations/images/top"].shape == (400, 24, 32, 3)
+        assert f["/observations/images/top"].dtype == np.uint8
+        assert f["/action"].shape == (400, 14)
+    ep = read_episode(out / "episode_1.hdf5")
+    assert json.loads(ep["attrs"]["initial_pose"]) == manifest["episodes"][1]["initial_pose"]
+    # Same seed -> same content.
+    again = generate_demos(cfg, episodes=2, seed=5, out_dir=tmp_path / "ds2", workers=2, progress=False)
+    assert again["content_hash"] == manifest["content_hash"]
+    # Refuses to write into a non-empty folder; the existing dataset is untouched.
+    before = (out / "episode_0.hdf5").read_bytes()
+    with pytest.raises(FileExistsError):
+        generate_demos(cfg, episodes=1, seed=6, out_dir=out, workers=1, progress=False)
+    assert (out / "episode_0.hdf5").read_bytes() == before
+    assert not list(tmp_path.glob(".ds.partial-*"))
+
+
+def test_planted_choice_every_attempt_succeeds_and_choice_is_stored(tmp_path):
+    cfg = SimConfig(task="transfer_cube", cameras=[])
+    manifest = generate_demos(cfg, episodes=6, seed=0, out_dir=tmp_path / "planted",
+                              planted_choice=True, workers=2, progress=False)
+    assert manifest["attempts"] == manifest["kept"] == 6   # no selection by outcome
+    choices = [e["planted_choice"] for e in manifest["episodes"]]
+    assert set(choices) == {0, 1}
+    with h5py.File(tmp_path / "planted" / "episode_0.hdf5", "r") as f:
+        assert int(f.attrs["planted_choice"]) == choices[0]
