@@ -37,7 +37,7 @@ fi
 source "$VENV/bin/activate"
 export AMENT_PREFIX_PATH="$VENV"
 colcon --log-base log build --base-paths src --build-base build --install-base install \
-  --event-handlers console_direct- summary- >/dev/null
+  --event-handlers console_direct- console_stderr- summary- >/dev/null
 # colcon silently builds a plain Python package when package.xml fails validation, and then
 # `ros2 run` cannot find it: insist on the ROS type for every package.
 if colcon list --base-paths src | grep -v "(ros.ament_python)"; then

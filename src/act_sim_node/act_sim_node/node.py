@@ -33,8 +33,11 @@ from .core.sim import AlohaSim, CommandError, check_joint_command
 OBSERVATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Commands too, so one sent before discovery completes is still delivered.
-COMMAND_QOS = OBSERVATION_QOS
+#: Commands are kept too (so one sent before discovery completes is still delivered), 10 deep
+#: so that a burst is not collapsed to its last message: every command gets a verdict.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT)
 

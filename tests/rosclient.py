@@ -1,0 +1,85 @@
+"""A small lockstep client of the sim node for tests (plain rclpy, in the test process)."""
+import time
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64MultiArray, Int32MultiArray
+from std_srvs.srv import Trigger
+
+from act_sim_node import convert
+from act_sim_node.node import COMMAND_QOS, OBSERVATION_QOS
+
+
+class SimClient:
+    def __init__(self, name="test_client", sim_node="act_sim", cameras=("top",)):
+        self.node = Node(name)
+        self.joint_states = {}
+        self.images = {}
+        self.rewards = {}
+        self.states = {}
+        self.node.create_subscription(JointState, "joint_states", self._on_js, OBSERVATION_QOS)
+        for cam in cameras:
+            self.node.create_subscription(Image, f"camera/{cam}/image_raw",
+                                          lambda m, c=cam: self._on_image(c, m), OBSERVATION_QOS)
+        self.node.create_subscription(Int32MultiArray, "reward", self._on_reward, OBSERVATION_QOS)
+        self.node.create_subscription(Float64MultiArray, "sim_state", self._on_state, OBSERVATION_QOS)
+        self.pub = self.node.create_publisher(JointState, "joint_command", COMMAND_QOS)
+        self.reset_cli = self.node.create_client(Trigger, "reset")
+        self.param_cli = self.node.create_client(SetParameters, f"/{sim_node}/set_parameters")
+
+    @staticmethod
+    def key(msg):
+        return convert.episode_from_frame_id(msg.header.frame_id), convert.step_for_stamp(msg.header.stamp)
+
+    def _on_js(self, msg):
+        self.joint_states[self.key(msg)] = msg
+
+    def _on_image(self, cam, msg):
+        self.images[(cam,) + self.key(msg)] = msg
+
+    def _on_reward(self, msg):
+        r = convert.reward_from_msg(msg)
+        self.rewards[(r["episode"], r["step"])] = r
+
+    def _on_state(self, msg):
+        self.states[(int(msg.data[0]), int(msg.data[1]))] = np.array(msg.data[2:])
+
+    def spin(self, seconds=0.05):
+        rclpy.spin_once(self.node, timeout_sec=seconds)
+
+    def wait_obs(self, episode, step, timeout=10.0):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if (episode, step) in self.joint_states:
+                return self.joint_states[(episode, step)]
+            self.spin(0.05)
+        return None
+
+    def _call(self, client, request, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout), "service not available"
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
+        assert future.done(), "service call timed out"
+        return future.result()
+
+    def set_pose(self, pose):
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                               double_array_value=[float(v) for v in pose])
+        request = SetParameters.Request(parameters=[Parameter(name="initial_pose", value=value)])
+        return self._call(self.param_cli, request).results[0]
+
+    def reset(self):
+        return self._call(self.reset_cli, Trigger.Request())
+
+    def send(self, episode, step, command, frame_id=None):
+        msg = convert.command_msg(episode, step, command)
+        if frame_id is not None:
+            msg.header.frame_id = frame_id
+        self.pub.publish(msg)
+
+    def close(self):
+        self.node.destroy_node()
