@@ -1,0 +1,1 @@
+"""Training of ACT policies (datasets, trainer). The policy node never imports this."""

@@ -1,0 +1,73 @@
+"""Training: the loss falls, runs repeat exactly, resumption equals an uninterrupted run."""
+import json
+
+import pytest
+import torch
+from conftest import write_dataset
+from safetensors.torch import load_file
+from torch.utils.data import default_collate
+
+from act_policy_node.core.checkpoint import load_checkpoint
+from act_policy_node.training.dataset import BatchPlan
+from act_policy_node.training.trainer import Trainer
+
+
+def _weights(path):
+    return load_file(str(path))
+
+
+def test_cpu_preset_loss_falls(tmp_path, tiny_cfg):
+    data = write_dataset(tmp_path / "data", n_episodes=4, steps=20)
+    cfg = tiny_cfg.replace(steps=30, batch_size=8, split="all")
+    tr = Trainer(cfg, data, tmp_path / "run", progress=False)
+    tr.model.train()
+    plan = BatchPlan(tr.train_ids, tr.store.lengths, cfg.batch_size, cfg.seed)
+    losses = [tr.train_step(default_collate([tr.dataset[k] for k in plan.batch(s)]))
+              for s in range(cfg.steps)]
+
+    def window(key, part):
+        return sum(x[key] for x in part) / len(part)
+
+    assert window("loss", losses[-5:]) < 0.5 * window("loss", losses[:5])
+    assert window("l1", losses[-5:]) < 0.85 * window("l1", losses[:5])
+
+
+def test_run_writes_checkpoints_and_best_by_the_paper_criterion(tiny_data, tmp_path, tiny_cfg):
+    cfg = tiny_cfg.replace(steps=4, checkpoint_every_steps=2, val_every_steps=2)
+    summary = Trainer(cfg, tiny_data, tmp_path / "run", progress=False).run()
+    names = {p.name for p in (tmp_path / "run").iterdir()}
+    assert {"final.safetensors", "final.json", "best.safetensors", "last.state.json",
+            "step_000002.safetensors", "step_000004.json", "history.jsonl"} <= names
+    hist = [json.loads(line) for line in (tmp_path / "run/history.jsonl").read_text().splitlines()]
+    assert [h["step"] for h in hist] == [0, 2, 4]
+    crit = [h["val"]["l1"] + cfg.beta * h["val"]["kl"] for h in hist]
+    assert summary["best_val"] == pytest.approx(min(crit))
+    best = load_checkpoint(tmp_path / "run/best")
+    prov = best.meta["provenance"]
+    assert prov["dataset_hash"] == "ab" * 32 and prov["seed"] == cfg.seed
+    assert prov["step"] == [h["step"] for h in hist][crit.index(min(crit))]
+    assert prov["split"]["val_episodes"] and "code_revision" in prov
+
+
+@pytest.mark.parametrize("variant", ["encoder", "noise"])
+def test_same_seed_repeats_and_resume_matches(tiny_data, tmp_path, tiny_cfg, variant):
+    cfg = tiny_cfg.replace(variant=variant, steps=4, val_every_steps=2)
+    Trainer(cfg, tiny_data, tmp_path / "a", progress=False).run()
+    Trainer(cfg, tiny_data, tmp_path / "b", progress=False).run()
+    Trainer(cfg.replace(steps=2), tiny_data, tmp_path / "c", progress=False).run()
+    resumed = Trainer(cfg, tiny_data, tmp_path / "c", progress=False)
+    assert resumed.resuming and resumed.step == 2
+    resumed.run()
+    a, b, c = (_weights(tmp_path / d / "final.safetensors") for d in "abc")
+    assert all(torch.equal(a[k], b[k]) for k in a), "same seed must give the same weights"
+    assert all(torch.equal(a[k], c[k]) for k in a), "resume must equal an uninterrupted run"
+    other = Trainer(cfg.replace(seed=1), tiny_data, tmp_path / "d", progress=False)
+    other.run()
+    d = _weights(tmp_path / "d/final.safetensors")
+    assert not all(torch.equal(a[k], d[k]) for k in a)
+
+
+def test_resume_refuses_a_different_config(tiny_data, tmp_path, tiny_cfg):
+    Trainer(tiny_cfg.replace(steps=1), tiny_data, tmp_path / "a", progress=False).run()
+    with pytest.raises(ValueError, match="different config.*beta"):
+        Trainer(tiny_cfg.replace(beta=0.0), tiny_data, tmp_path / "a", progress=False)
