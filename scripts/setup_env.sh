@@ -10,7 +10,7 @@ PYTHON="${PYTHON:-python3.11}"
 command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
 
 # Headless rendering on CPU: MuJoCo needs OSMesa (EGL fails on some of these machines).
-if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
+if ! (ldconfig -p 2>/dev/null || true) | grep -c libOSMesa >/dev/null; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
     echo "[setup] installing libosmesa6 for headless MuJoCo rendering"
     (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libosmesa6) >/dev/null
@@ -40,8 +40,8 @@ colcon --log-base log build --base-paths src --build-base build --install-base i
   --event-handlers console_direct- console_stderr- summary- >/dev/null
 # colcon silently builds a plain Python package when package.xml fails validation, and then
 # `ros2 run` cannot find it: insist on the ROS type for every package.
-if colcon list --base-paths src | grep -v "(ros.ament_python)"; then
+if env -u AMENT_PREFIX_PATH colcon list --base-paths src 2>/dev/null | grep -v "(ros.ament_python)"; then
   echo "[setup] error: a package above was not recognised as ros.ament_python" >&2
   exit 1
 fi
-echo "[setup] ok: $(colcon list --base-paths src --names-only | tr '\n' ' ')"
+echo "[setup] ok: $(env -u AMENT_PREFIX_PATH colcon list --base-paths src --names-only 2>/dev/null | tr '\n' ' ')"

@@ -9,7 +9,7 @@ from act_sim_node.core.config import SimConfig
 from act_sim_node.core.constants import JOINT_NAMES
 from act_sim_node.core.sim import AlohaSim
 from conftest import wait_for
-from rosclient import SimClient
+from act_sim_node.client import SimClient
 
 H, W, STEPS = 24, 32, 25
 PARAMS = {"image_height_px": H, "image_width_px": W, "episode_length_steps": STEPS,

@@ -1,4 +1,9 @@
-"""A small lockstep client of the sim node for tests (plain rclpy, in the test process)."""
+"""SimClient: drives a running sim node in lockstep from another process (plain rclpy).
+
+Used by the tests, the demo and (later) the orchestrator. It keeps every observation it
+receives keyed by (episode, step), sets the pose parameter, calls reset and sends commands
+that echo the observation's stamp and frame_id (docs/interfaces.md).
+"""
 import time
 
 import numpy as np
@@ -10,8 +15,8 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
-from act_sim_node import convert
-from act_sim_node.node import COMMAND_QOS, OBSERVATION_QOS
+from . import convert
+from .node import COMMAND_QOS, OBSERVATION_QOS
 
 
 class SimClient:
@@ -52,6 +57,7 @@ class SimClient:
         rclpy.spin_once(self.node, timeout_sec=seconds)
 
     def wait_obs(self, episode, step, timeout=10.0):
+        """The joint state of (episode, step), or None after `timeout` seconds."""
         deadline = time.time() + timeout
         while time.time() < deadline:
             if (episode, step) in self.joint_states:
@@ -60,10 +66,12 @@ class SimClient:
         return None
 
     def _call(self, client, request, timeout=10.0):
-        assert client.wait_for_service(timeout_sec=timeout), "service not available"
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available after {timeout} s")
         future = client.call_async(request)
         rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
-        assert future.done(), "service call timed out"
+        if not future.done():
+            raise TimeoutError(f"service {client.srv_name} did not answer within {timeout} s")
         return future.result()
 
     def set_pose(self, pose):
