@@ -203,15 +203,14 @@ class ACT(nn.Module):
         self.decoder_norm = nn.LayerNorm(d)
         self.query_embed = nn.Parameter(torch.randn(1, cfg.chunk_size_steps, d))
         self.action_head = nn.Linear(d, cfg.action_dim)
+        # Xavier init of the main transformer, as DETR/ACT; the CVAE encoder keeps PyTorch's
+        # default init, as the original builds it outside that transformer.
         for mod in (self.encoder, self.decoder):
             for p in mod.parameters():
                 if p.dim() > 1:
                     nn.init.xavier_uniform_(p)
         if cfg.has_encoder:
             self.vae_encoder = CVAEEncoder(cfg)
-            for p in self.vae_encoder.encoder.parameters():
-                if p.dim() > 1:
-                    nn.init.xavier_uniform_(p)
         self._pos_cache: dict = {}
 
     @property
