@@ -4,5 +4,8 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export PYTHONHASHSEED=0
-exec python -m pytest -q -p no:cacheprovider --timeout=900 \
-  src/act_sim_node/test src/act_policy_node/test src/act_eval_orchestrator/test tests "$@"
+paths=()
+for d in src/act_sim_node/test src/act_policy_node/test src/act_eval_orchestrator/test tests; do
+  [ -d "$d" ] && paths+=("$d")
+done
+exec python -m pytest -q -p no:cacheprovider --timeout=900 "${paths[@]}" "$@"
