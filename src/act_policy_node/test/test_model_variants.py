@@ -105,3 +105,21 @@ def test_parameter_counts_differ_by_the_encoder(tiny_cfg):
     from act_policy_node.core.model import count_parameters
     enc, noenc = ACT(tiny_cfg), ACT(tiny_cfg.replace(variant="no_encoder"))
     assert count_parameters(enc) - count_parameters(noenc) == count_parameters(enc.vae_encoder)
+
+
+def test_backbone_from_a_local_safetensors_file_with_frozen_norm(tmp_path, tiny_cfg):
+    import torchvision
+    from safetensors.torch import save_file
+
+    from act_policy_node.core.model import FrozenBatchNorm2d
+
+    torch.manual_seed(1)
+    ref = torchvision.models.resnet18(weights=None)
+    save_file({k: v.contiguous() for k, v in ref.state_dict().items()}, str(tmp_path / "r18.safetensors"))
+    model = ACT(tiny_cfg.replace(backbone_weights=str(tmp_path / "r18.safetensors")))
+    assert isinstance(model.backbone.body.bn1, FrozenBatchNorm2d)
+    assert torch.equal(model.backbone.body.conv1.weight, ref.conv1.weight)
+    assert torch.equal(model.backbone.body.layer4[1].bn2.running_var, ref.layer4[1].bn2.running_var)
+    assert not any(p is model.backbone.body.bn1.weight for p in model.parameters())
+    with pytest.raises(FileNotFoundError):
+        ACT(tiny_cfg.replace(backbone_weights=str(tmp_path / "missing.safetensors")))

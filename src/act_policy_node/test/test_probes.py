@@ -101,3 +101,5 @@ def test_choice_probe_is_held_out_by_episode():
     assert choice_probe(useful, y, ep)["accuracy"] > 0.95
     assert choice_probe(leaky, y, ep)["accuracy"] < 0.8
     assert choice_probe(useful, np.zeros(100), ep)["accuracy"] is None
+    two = ep < 3  # episodes 0, 1, 2: only one episode of choice 1
+    assert choice_probe(useful[two], y[two], ep[two])["accuracy"] is None

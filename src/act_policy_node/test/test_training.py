@@ -71,3 +71,11 @@ def test_resume_refuses_a_different_config(tiny_data, tmp_path, tiny_cfg):
     Trainer(tiny_cfg.replace(steps=1), tiny_data, tmp_path / "a", progress=False).run()
     with pytest.raises(ValueError, match="different config.*beta"):
         Trainer(tiny_cfg.replace(beta=0.0), tiny_data, tmp_path / "a", progress=False)
+
+
+def test_worker_processes_do_not_change_the_run(tiny_data, tmp_path, tiny_cfg):
+    cfg = tiny_cfg.replace(steps=2, val_every_steps=0)
+    Trainer(cfg, tiny_data, tmp_path / "w0", progress=False).run()
+    Trainer(cfg.replace(num_workers=1), tiny_data, tmp_path / "w1", progress=False).run()
+    a, b = (_weights(tmp_path / d / "final.safetensors") for d in ("w0", "w1"))
+    assert all(torch.equal(a[k], b[k]) for k in a)

@@ -82,19 +82,19 @@ def reconstruction_probe(model, batches: list, seed: int = 0, use_posterior: boo
         if use_posterior:
             mu, logvar = model.encode(b["qpos"], b["action"], b["is_pad"])
             mu, logvar = mu.float(), logvar.float()
-            eps = torch.randn(mu.shape, generator=gen)
+            eps = torch.randn(mu.shape, generator=gen).to(mu.device)  # CPU stream: any device
             samples.append(mu + (0.5 * logvar).exp() * eps)
-            mus.append(mu)
-            logvars.append(logvar)
+            mus.append(mu.cpu())
+            logvars.append(logvar.cpu())
         else:
-            samples.append(torch.randn((n, latent_dim), generator=gen))
+            samples.append(torch.randn((n, latent_dim), generator=gen).to(b["qpos"].device))
     z_all = torch.cat(samples)
-    z_shuffled = z_all[_derangement(len(z_all), gen)]
+    z_shuffled = z_all[_derangement(len(z_all), gen).to(z_all.device)]
     errs = {"zero": _MAE(), "sample": _MAE(), "shuffle": _MAE()}
     offset = 0
     for b in batches:
         n = b["qpos"].shape[0]
-        zs = {"zero": torch.zeros(n, latent_dim), "sample": z_all[offset:offset + n],
+        zs = {"zero": torch.zeros(n, latent_dim, device=z_all.device), "sample": z_all[offset:offset + n],
               "shuffle": z_shuffled[offset:offset + n]}
         offset += n
         for key, z in zs.items():
@@ -137,30 +137,34 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = 1e-2, iters: int = 50
 def choice_probe(features, choices, episodes, folds: int = 5, seed: int = 0) -> dict:
     """Held-out-by-episode accuracy of predicting the planted coin flip from features.
 
-    features (N, F), choices (N,) in {0, 1}, episodes (N,) ids. Episodes are split into
-    `folds` groups by a seeded permutation; each group is predicted by a classifier trained
-    on the others (features standardized with the training fold's statistics).
+    features (N, F), choices (N,) in {0, 1} (one value per episode), episodes (N,) ids.
+    Episodes are dealt into k = min(folds, episodes of the rarer choice) folds, each choice
+    separately in a seeded order (so every training part holds both choices); each fold is
+    predicted by a classifier trained on the others, with features standardized by the
+    training part's statistics. Needs >= 2 episodes of each choice.
     """
     x = np.asarray(features, np.float64)
     y = np.asarray(choices, np.int64)
     ep = np.asarray(episodes)
     uniq = np.unique(ep)
-    k = int(min(folds, len(uniq)))
-    if k < 2 or len(np.unique(y)) < 2:
-        return {"accuracy": None, "chance": None, "folds": k,
-                "note": "needs >= 2 episodes and both choices"}
-    order = np.random.default_rng(seed).permutation(uniq)
-    fold_of = {e: i % k for i, e in enumerate(order)}
+    label = {e: int(y[ep == e][0]) for e in uniq}
+    per_class = [[e for e in uniq if label[e] == c] for c in (0, 1)]
+    k = int(min(folds, *(len(c) for c in per_class)))
+    if k < 2:
+        return {"accuracy": None, "chance": None, "folds": k, "n_episodes": int(len(uniq)),
+                "note": "needs >= 2 episodes of each choice"}
+    rng = np.random.default_rng(seed)
+    fold_of = {}
+    for members in per_class:
+        for i, e in enumerate(rng.permutation(members)):
+            fold_of[e] = i % k
     fold = np.array([fold_of[e] for e in ep])
     correct = 0
     for i in range(k):
         tr, te = fold != i, fold == i
-        if len(np.unique(y[tr])) < 2:
-            pred = np.full(te.sum(), y[tr][0])
-        else:
-            mean, std = x[tr].mean(0), x[tr].std(0) + 1e-8
-            w, b = fit_logistic((x[tr] - mean) / std, y[tr])
-            pred = (((x[te] - mean) / std) @ w + b > 0).astype(np.int64)
+        mean, std = x[tr].mean(0), x[tr].std(0) + 1e-8
+        w, b = fit_logistic((x[tr] - mean) / std, y[tr])
+        pred = (((x[te] - mean) / std) @ w + b > 0).astype(np.int64)
         correct += int((pred == y[te]).sum())
     p1 = float(y.mean())
     return {"accuracy": correct / len(y), "chance": max(p1, 1 - p1), "folds": k,
@@ -178,9 +182,9 @@ def run_probes(model, batches: list, seed: int = 0) -> dict:
         out["active_units"], out["posterior_mean_variance"] = active_units(mu)
         out["kl_nats"] = mean_kl_nats(mu, logvar)
         choices = torch.cat([torch.as_tensor(b.get("planted_choice", torch.full(
-            (b["qpos"].shape[0],), -1))) for b in batches]).numpy()
+            (b["qpos"].shape[0],), -1))).cpu() for b in batches]).numpy()
         episodes = torch.cat([torch.as_tensor(b.get("episode", torch.zeros(
-            b["qpos"].shape[0], dtype=torch.long))) for b in batches]).numpy()
+            b["qpos"].shape[0], dtype=torch.long))).cpu() for b in batches]).numpy()
         known = choices >= 0
         if known.any():
             out["planted_choice"] = choice_probe(mu.numpy()[known], choices[known],
