@@ -276,7 +276,8 @@ class ACT(nn.Module):
 
     @torch.no_grad()
     def predict_chunk(self, qpos, images):
-        """Inference: z = 0 for every variant. Returns (B, K, action_dim) normalized."""
+        """Inference: z = 0 for every variant. Returns (B, K, action_dim) normalized.
+        Call on a model in eval mode (load_checkpoint returns one) for dropout off."""
         z = torch.zeros(qpos.shape[0], self.cfg.latent_dim, device=qpos.device, dtype=qpos.dtype)
         return self.decode(qpos, images, z)
 
