@@ -8,7 +8,7 @@ from act_sim_node import convert
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.constants import JOINT_NAMES
 from act_sim_node.core.sim import AlohaSim
-from conftest import wait_for
+from nodeproc import wait_for
 from act_sim_node.client import SimClient
 
 H, W, STEPS = 24, 32, 25
