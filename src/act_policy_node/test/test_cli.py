@@ -2,7 +2,7 @@
 import json
 
 import pytest
-from conftest import REPO_ROOT, TINY, write_dataset
+from policy_test_utils import REPO_ROOT, TINY, write_dataset
 
 from act_policy_node.cli import main
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 import torch
-from conftest import REPO_ROOT, write_dataset
+from policy_test_utils import REPO_ROOT, write_dataset
 
 from act_policy_node.core.config import load_config, parse_overrides
 from act_policy_node.core.normalization import NormStats, preprocess_images

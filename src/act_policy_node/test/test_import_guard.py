@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import PKG_ROOT
+from policy_test_utils import PKG_ROOT
 
 CODE = """
 import mujoco

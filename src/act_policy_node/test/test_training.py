@@ -3,7 +3,7 @@ import json
 
 import pytest
 import torch
-from conftest import write_dataset
+from policy_test_utils import write_dataset
 from safetensors.torch import load_file
 from torch.utils.data import default_collate
 

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from act_policy_node.core.execution import ChunkQueue, TemporalEnsembler, make_executor
+
+
+def original_buffer_ensemble(chunks: np.ndarray, k: float) -> np.ndarray:
+    """Direct implementation of the original algorithm: a [T, T+chunk, dim] buffer, and at step
+    t the populated predictions for t weighted exp(-k*i), i = 0 the oldest."""
+    T, chunk, dim = chunks.shape
+    buffer = np.zeros((T, T + chunk, dim))
+    filled = np.zeros((T, T + chunk), dtype=bool)
+    out = np.zeros((T, dim))
+    for t in range(T):
+        buffer[t, t:t + chunk] = chunks[t]
+        filled[t, t:t + chunk] = True
+        preds = buffer[:, t][filled[:, t]]          # ordered by issue time: oldest first
+        w = np.exp(-k * np.arange(len(preds)))
+        w = w / w.sum()
+        out[t] = (w[:, None] * preds).sum(axis=0)
+    return out
+
+
+@pytest.mark.parametrize("k", [0.01, 0.0, 0.5, -0.05, 2.0])
+@pytest.mark.parametrize("chunk", [1, 3, 10])
+def test_online_ensemble_equals_the_original_buffer(k, chunk):
+    rng = np.random.default_rng(int(100 * abs(k)) + chunk)
+    T, dim = 37, 14
+    chunks = rng.normal(size=(T, chunk, dim))
+    ens = TemporalEnsembler(chunk, k)
+    online = np.stack([ens.step(c) for c in chunks])
+    np.testing.assert_allclose(online, original_buffer_ensemble(chunks, k), atol=1e-6, rtol=0)
+
+
+def test_reset_starts_a_new_episode_exactly():
+    rng = np.random.default_rng(0)
+    chunk, dim = 5, 3
+    first, second = rng.normal(size=(12, chunk, dim)), rng.normal(size=(9, chunk, dim))
+    ens = TemporalEnsembler(chunk, 0.1)
+    for c in first:
+        ens.step(c)
+    ens.reset()
+    after_reset = np.stack([ens.step(c) for c in second])
+    np.testing.assert_allclose(after_reset, original_buffer_ensemble(second, 0.1), atol=1e-6)
+    # At an episode start the action is the first prediction itself.
+    ens.reset()
+    np.testing.assert_array_equal(ens.step(second[0]), second[0][0])
+
+
+def test_chunk_queue_executes_open_loop_and_requeries():
+    q = ChunkQueue(chunk_size=4, n_action_steps=3)
+    chunks = [np.arange(8, dtype=float).reshape(4, 2) + 100 * i for i in range(3)]
+    actions, used = [], 0
+    for t in range(7):
+        if q.needs_chunk():
+            actions.append(q.step(chunks[used]))
+            used += 1
+        else:
+            actions.append(q.step())
+    assert used == 3  # queried at t = 0, 3, 6
+    np.testing.assert_array_equal(actions[3], chunks[1][0])
+    np.testing.assert_array_equal(actions[2], chunks[0][2])
+    q.reset()
+    assert q.needs_chunk()
+    with pytest.raises(ValueError, match="new chunk"):
+        q.step()
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="n_action_steps"):
+        ChunkQueue(10, 11)
+    with pytest.raises(ValueError, match="execution"):
+        make_executor("ensemble", 10)
+    with pytest.raises(ValueError, match="chunk must be"):
+        TemporalEnsembler(4).step(np.zeros((3, 2)))
