@@ -19,6 +19,8 @@ setup(
     entry_points={
         "console_scripts": [
             "act-policy = act_policy_node.cli:main",
+            "policy = act_policy_node.node:main",
+            "scripted_policy = act_policy_node.scripted_node:main",
         ],
     },
 )

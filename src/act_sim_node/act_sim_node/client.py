@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
 from . import convert
-from .node import COMMAND_QOS, OBSERVATION_QOS
+from .qos import COMMAND_QOS, OBSERVATION_QOS
 
 
 class SimClient:

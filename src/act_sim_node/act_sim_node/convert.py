@@ -110,4 +110,8 @@ def command_msg(episode: int, step: int, command: Sequence[float]) -> JointState
     msg.header.frame_id = episode_frame_id(episode)
     msg.name = list(JOINT_NAMES)
     msg.position = np.asarray(command, np.float64).tolist()
+    # Ignored by the sim, but filled: rosbags cannot read Fast CDR's encoding of an EMPTY
+    # float64[] back from a bag.
+    msg.velocity = [0.0] * len(msg.position)
+    msg.effort = [0.0] * len(msg.position)
     return msg

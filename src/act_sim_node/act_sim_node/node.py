@@ -17,29 +17,17 @@ import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
 from . import convert
+from .qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
 from .core.config import ConfigError, SimConfig, load_sim_config
 from .core.constants import JOINT_NAMES
 from .core.poses import PoseError, sample_initial_pose, validate_initial_pose
 from .core.sim import AlohaSim, CommandError, check_joint_command
-
-#: Observations are latched: a late subscriber gets the current one at once.
-OBSERVATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Commands are kept too (so one sent before discovery completes is still delivered), 10 deep
-#: so that a burst is not collapsed to its last message: every command gets a verdict.
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                       reliability=ReliabilityPolicy.BEST_EFFORT)
 
 _SIM_FIELDS = ("task", "episode_length_steps", "human_length", "cameras", "image_height_px",
                "image_width_px", "render_shadows", "render_offscreen_samples")

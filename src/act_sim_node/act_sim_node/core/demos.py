@@ -71,6 +71,22 @@ def plan_attempt(task: str, seed: int, attempt: int, planted: bool):
     return pose, choice
 
 
+def scripted_joint_targets(ee_sim: AlohaEESim, task: str, initial_pose, steps: int,
+                           planted_choice: Optional[int] = None):
+    """Roll the scripted waypoint policy out in the end-effector scene; return the joint
+    trajectory to replay: (steps, 14) targets (command at step t = the rollout's joint
+    positions at t, with the commanded gripper openings) and the rollout's max reward."""
+    policy = ScriptedPolicy(task, initial_pose, planted_choice=planted_choice)
+    obs = ee_sim.reset(initial_pose)
+    joint_targets = np.empty((steps, 14))
+    for t in range(steps):
+        target = obs.qpos.copy()
+        target[[6, 13]] = ee_sim.gripper_commands()  # commanded, not measured, grippers
+        joint_targets[t] = target
+        obs = ee_sim.step(policy(t))
+    return joint_targets, obs.max_reward
+
+
 class DemoRecorder:
     """Holds the two scenes of one task and records attempts (one per worker process)."""
 
@@ -81,15 +97,8 @@ class DemoRecorder:
 
     def record(self, attempt: int, initial_pose, planted_choice: Optional[int] = None) -> DemoEpisode:
         steps = self.config.episode_steps
-        policy = ScriptedPolicy(self.config.task, initial_pose, planted_choice=planted_choice)
-        obs = self.ee_sim.reset(initial_pose)
-        joint_targets = np.empty((steps, 14))
-        for t in range(steps):
-            target = obs.qpos.copy()
-            target[[6, 13]] = self.ee_sim.gripper_commands()  # commanded, not measured, grippers
-            joint_targets[t] = target
-            obs = self.ee_sim.step(policy(t))
-        ee_max_reward = obs.max_reward
+        joint_targets, ee_max_reward = scripted_joint_targets(
+            self.ee_sim, self.config.task, initial_pose, steps, planted_choice)
 
         obs = self.joint_sim.reset(initial_pose)
         qpos, qvel = np.empty((steps, 14)), np.empty((steps, 14))

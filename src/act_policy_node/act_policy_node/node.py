@@ -1,0 +1,70 @@
+"""`policy`: serves an ACT checkpoint as a lockstep ROS 2 controller of the sim node.
+
+    ros2 run act_policy_node policy --ros-args -p checkpoint:=runs/x/best \
+        -p execution:=temporal_ensemble -p ensemble_k:=0.01 -p device:=cpu
+
+Parameters: checkpoint (path stem), execution (temporal_ensemble | chunked), n_action_steps
+(chunked; 0 = chunk size), ensemble_k, device (cpu | cuda), num_threads (CPU inference
+threads; 1 keeps results bit-identical to the in-process policy at the same setting).
+"""
+from __future__ import annotations
+
+import sys
+
+import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from .core.checkpoint import CheckpointError
+from .core.inference import ActPolicy
+from .lockstep import LockstepController
+
+
+class ActPolicyNode(LockstepController):
+    def __init__(self):
+        super().__init__("act_policy")  # camera subscriptions follow once the checkpoint is read
+        checkpoint = self.declare_parameter("checkpoint", "").value
+        execution = self.declare_parameter("execution", "temporal_ensemble").value
+        n_action_steps = int(self.declare_parameter("n_action_steps", 0).value)
+        ensemble_k = float(self.declare_parameter("ensemble_k", 0.01).value)
+        device = self.declare_parameter("device", "cpu").value
+        threads = int(self.declare_parameter("num_threads", 1).value)
+        if not checkpoint:
+            raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem)")
+        torch.set_num_threads(max(1, threads))
+        self.policy = ActPolicy(checkpoint, execution=execution, n_action_steps=n_action_steps or None,
+                                ensemble_k=ensemble_k, device=device)
+        self.add_camera_subscriptions(self.policy.camera_names)
+        self.get_logger().info(
+            f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
+            f"{self.policy.config.variant}) with {execution}; cameras {self.policy.camera_names}")
+
+    def reset_episode(self) -> None:
+        self.policy.reset()
+
+    def compute_command(self, episode, step, qpos, images, sim_state):
+        return self.policy.act(qpos, images)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ActPolicyNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (CheckpointError, ValueError, FileNotFoundError) as exc:
+        print(f"policy: error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
