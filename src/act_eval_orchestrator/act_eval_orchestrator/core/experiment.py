@@ -1,0 +1,389 @@
+"""Experiment configs (config/experiments/NAME.yaml): which arms run which poses, and how.
+
+An experiment runs every arm on every selected pose of one shared pose suite, once per
+training seed; arms are paired by seed. Example:
+
+    name: encoder_ablation
+    task: transfer_cube
+    pose_suite: config/poses/transfer_cube_50.yaml
+    arms:
+      - name: with_encoder
+        policy: act
+        execution: temporal_ensemble
+        checkpoints: {0: runs/enc_s0/best, 1: runs/enc_s1/best}
+      - name: without_encoder
+        policy: act
+        execution: temporal_ensemble
+        checkpoints: {0: runs/noenc_s0/best, 1: runs/noenc_s1/best}
+    compare: [with_encoder, without_encoder]    # difference = with_encoder minus without_encoder
+
+Relative paths (pose suite, sim config, checkpoints) are relative to the repository root: the
+`root` argument, else $ACT_HARNESS_ROOT, else the working directory. Paths are kept as written
+in the config (and in its hash), so the hash does not depend on where the checkout lives.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import pathlib
+import re
+from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
+
+import yaml
+
+from act_sim_node.core.constants import EPISODE_LENGTH_STEPS
+from act_sim_node.core.poses import check_task
+
+from .pose_suite import SuiteError, load_pose_suite
+
+POLICIES = ("act", "scripted")
+EXECUTIONS = ("chunked", "temporal_ensemble")
+RECORD_IMAGE_MODES = ("all", "every_k", "none")
+# Folder-safe: starts with a letter or digit, then letters, digits, '_', '-', '.'.
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+#: Top-level fields that `key=value` overrides may set (arms and compare are structured).
+OVERRIDABLE = ("name", "task", "pose_suite", "pose_indices", "episode_length_steps",
+               "sim_config", "record_images", "record_every_k")
+
+
+class ExperimentError(ValueError):
+    """A bad experiment config; the message is one line naming the file and field."""
+
+
+def _check_safe_name(value: Any, field: str) -> str:
+    if not isinstance(value, str) or not _SAFE_NAME.match(value) or ".partial" in value:
+        raise ExperimentError(
+            f"{field}={value!r} is not a safe folder name (letters, digits, '_', '-', '.', "
+            f"starting with a letter or digit, no '.partial')")
+    return value
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+@dataclasses.dataclass
+class ArmConfig:
+    """One arm: a policy and how its actions are executed, with one checkpoint per seed.
+
+    Fields:
+        name: folder-safe label (bags/<experiment>/<name>/seed<k>/...).
+        policy: "act" (a trained checkpoint) or "scripted" (the waypoint planner).
+        execution: "chunked" (run n_action_steps of each chunk, then query again) or
+            "temporal_ensemble" (query every step, average overlapping chunks).
+        n_action_steps: env steps executed per chunk in chunked mode; None = the chunk size.
+        ensemble_k: temporal ensemble weight exp(-k * i), i = 0 the oldest prediction.
+        device: torch device for the policy ("cpu", "cuda", "cuda:N").
+        checkpoints: {training seed: checkpoint path without extension} (act arms only); the
+            files <path>.safetensors and <path>.json must both exist.
+        seeds: training seeds; for act arms the checkpoint keys, for scripted arms [0] by default.
+    """
+
+    name: str
+    policy: str = "act"
+    execution: str = "chunked"
+    n_action_steps: Optional[int] = None
+    ensemble_k: float = 0.01
+    device: str = "cpu"
+    checkpoints: Dict[int, str] = dataclasses.field(default_factory=dict)
+    seeds: Optional[List[int]] = None
+
+    def __post_init__(self):
+        _check_safe_name(self.name, "arms.name")
+        where = f"arm {self.name}"
+        if self.policy not in POLICIES:
+            raise ExperimentError(f"{where}: policy={self.policy!r}, expected one of {POLICIES}")
+        if self.execution not in EXECUTIONS:
+            raise ExperimentError(
+                f"{where}: execution={self.execution!r}, expected one of {EXECUTIONS}")
+        if self.n_action_steps is not None:
+            if not _is_int(self.n_action_steps) or self.n_action_steps < 1:
+                raise ExperimentError(f"{where}: n_action_steps must be a positive integer")
+            if self.execution != "chunked":
+                raise ExperimentError(f"{where}: n_action_steps applies to execution=chunked "
+                                      f"only (temporal_ensemble queries every step)")
+        if isinstance(self.ensemble_k, bool) or not isinstance(self.ensemble_k, (int, float)):
+            raise ExperimentError(f"{where}: ensemble_k must be a number")
+        self.ensemble_k = float(self.ensemble_k)
+        if not isinstance(self.device, str) or not re.match(r"^(cpu|cuda(:\d+)?)$", self.device):
+            raise ExperimentError(f"{where}: device={self.device!r}, expected cpu or cuda[:N]")
+        if not isinstance(self.checkpoints, dict):
+            raise ExperimentError(f"{where}: checkpoints must be a mapping seed -> path")
+        checkpoints = {}
+        for seed, path in self.checkpoints.items():
+            if isinstance(seed, str) and seed.isdigit():
+                seed = int(seed)
+            if not _is_int(seed) or seed < 0:
+                raise ExperimentError(f"{where}: checkpoints key {seed!r} is not a seed integer")
+            if not isinstance(path, str) or not path:
+                raise ExperimentError(f"{where}: checkpoints[{seed}] must be a path string")
+            checkpoints[seed] = path
+        self.checkpoints = dict(sorted(checkpoints.items()))
+        if self.policy == "act":
+            if not self.checkpoints:
+                raise ExperimentError(f"{where}: an act arm needs checkpoints {{seed: path}}")
+            if self.seeds is not None and sorted(self.seeds) != list(self.checkpoints):
+                raise ExperimentError(f"{where}: seeds of an act arm are its checkpoint keys; "
+                                      f"leave seeds out")
+            self.seeds = list(self.checkpoints)
+        else:
+            if self.checkpoints:
+                raise ExperimentError(f"{where}: a scripted arm takes no checkpoints "
+                                      f"(use seeds: [..])")
+            seeds = [0] if self.seeds is None else self.seeds
+            if (not isinstance(seeds, list) or not seeds or not all(_is_int(s) and s >= 0
+                                                                    for s in seeds)
+                    or len(set(seeds)) != len(seeds)):
+                raise ExperimentError(f"{where}: seeds must be a list of distinct integers >= 0")
+            self.seeds = sorted(seeds)
+
+
+@dataclasses.dataclass
+class ExperimentConfig:
+    """An experiment: one task, one pose suite, several arms compared on the same poses.
+
+    Fields:
+        name: folder-safe experiment name (bags/<name>/...).
+        task: "transfer_cube" or "insertion".
+        pose_suite: path of the pose suite file (must be for `task`).
+        pose_indices: "all" or a list of indices into the suite's poses.
+        episode_length_steps: control steps per episode (50 Hz); None = the task's length (400).
+        sim_config: SimConfig YAML the sim node runs with (its task is set to `task`).
+        record_images: "all", "every_k" (frames 0, k, 2k, ...) or "none"; a content hash of
+            every frame is recorded in all modes.
+        record_every_k: k for record_images=every_k, env steps.
+        arms: the arms, at least one.
+        compare: [arm_a, arm_b], the difference reported is a minus b paired by seed; may be
+            left out with a single arm.
+    """
+
+    name: str
+    task: str
+    pose_suite: str
+    arms: List[ArmConfig]
+    pose_indices: Union[str, List[int]] = "all"
+    episode_length_steps: Optional[int] = None
+    sim_config: str = "config/sim_cpu.yaml"
+    record_images: str = "every_k"
+    record_every_k: int = 20
+    compare: Optional[List[str]] = None
+
+    def __post_init__(self):
+        _check_safe_name(self.name, "name")
+        try:
+            check_task(self.task)
+        except ValueError as exc:
+            raise ExperimentError(f"task: {exc}") from None
+        for field in ("pose_suite", "sim_config"):
+            if not isinstance(getattr(self, field), str) or not getattr(self, field):
+                raise ExperimentError(f"{field} must be a path string")
+        if self.pose_indices != "all":
+            indices = self.pose_indices
+            if (not isinstance(indices, list) or not indices
+                    or not all(_is_int(i) and i >= 0 for i in indices)
+                    or len(set(indices)) != len(indices)):
+                raise ExperimentError("pose_indices must be 'all' or a non-empty list of "
+                                      "distinct integers >= 0")
+        if self.episode_length_steps is None:
+            self.episode_length_steps = EPISODE_LENGTH_STEPS[self.task]
+        if not _is_int(self.episode_length_steps) or self.episode_length_steps < 1:
+            raise ExperimentError("episode_length_steps must be a positive integer")
+        if self.record_images not in RECORD_IMAGE_MODES:
+            raise ExperimentError(f"record_images={self.record_images!r}, expected one of "
+                                  f"{RECORD_IMAGE_MODES}")
+        if not _is_int(self.record_every_k) or self.record_every_k < 1:
+            raise ExperimentError("record_every_k must be a positive integer")
+        self._check_arms()
+
+    def _check_arms(self):
+        if not isinstance(self.arms, list) or not self.arms:
+            raise ExperimentError("arms must be a non-empty list")
+        built = []
+        for i, arm in enumerate(self.arms):
+            if isinstance(arm, dict):
+                arm = _build(ArmConfig, arm, f"arms[{i}]")
+            elif not isinstance(arm, ArmConfig):
+                raise ExperimentError(f"arms[{i}] must be a mapping")
+            built.append(arm)
+        self.arms = built
+        names = [arm.name for arm in self.arms]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise ExperimentError(f"arms: duplicate arm name(s) {', '.join(duplicates)}")
+        if self.compare is None:
+            if len(self.arms) > 1:
+                raise ExperimentError(f"compare: with {len(self.arms)} arms, name the two to "
+                                      f"compare, e.g. compare: [{names[0]}, {names[1]}]")
+            return
+        if (not isinstance(self.compare, list) or len(self.compare) != 2
+                or self.compare[0] == self.compare[1]):
+            raise ExperimentError("compare must be a list of two different arm names [a, b]")
+        for name in self.compare:
+            if name not in names:
+                raise ExperimentError(f"compare: unknown arm {name!r}; arms are "
+                                      f"{', '.join(names)}")
+        seeds_a, seeds_b = (set(self.arm(n).seeds) for n in self.compare)
+        if not seeds_a & seeds_b:
+            raise ExperimentError(f"compare: arms {self.compare[0]} and {self.compare[1]} share "
+                                  f"no training seed to pair on")
+
+    def arm(self, name: str) -> ArmConfig:
+        """The arm called `name` (KeyError if none)."""
+        for arm in self.arms:
+            if arm.name == name:
+                return arm
+        raise KeyError(name)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The resolved config (defaults filled in) as plain data."""
+        return dataclasses.asdict(self)
+
+
+class Episode(NamedTuple):
+    """One cell of the experiment grid."""
+
+    arm: str
+    seed: int
+    pose_index: int
+
+
+def repo_root(root=None) -> pathlib.Path:
+    """`root` if given, else $ACT_HARNESS_ROOT, else the working directory."""
+    return pathlib.Path(root if root is not None else os.environ.get("ACT_HARNESS_ROOT", "."))
+
+
+def resolve_path(path: str, root=None) -> pathlib.Path:
+    """A config path made absolute against the repository root (absolute paths unchanged)."""
+    p = pathlib.Path(path)
+    return p if p.is_absolute() else repo_root(root) / p
+
+
+def _build(cls, values: Dict[str, Any], source: str):
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(map(str, set(values) - known))
+    if unknown:
+        raise ExperimentError(f"{source}: unknown key(s) {', '.join(unknown)}; known keys are "
+                              f"{', '.join(sorted(known))}")
+    try:
+        return cls(**values)
+    except TypeError as exc:  # a missing required field
+        missing = re.findall(r"'(\w+)'", str(exc))
+        raise ExperimentError(f"{source}: missing required key(s) "
+                              f"{', '.join(missing) or str(exc)}") from None
+
+
+def parse_overrides(items: Optional[Iterable[str]]) -> Dict[str, Any]:
+    """["key=value", ...] -> {key: value}, values parsed as YAML; keys must be OVERRIDABLE."""
+    out: Dict[str, Any] = {}
+    for item in items or ():
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ExperimentError(f"override {item!r}: expected key=value")
+        if key not in OVERRIDABLE:
+            raise ExperimentError(f"override {item!r}: {key!r} is not an overridable setting "
+                                  f"({', '.join(OVERRIDABLE)})")
+        try:
+            out[key] = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            raise ExperimentError(f"override {item!r}: value is not valid YAML") from None
+    return out
+
+
+def load_experiment_suite(cfg: ExperimentConfig, root=None) -> Dict[str, Any]:
+    """Load the experiment's pose suite, checked for its task and that pose_indices exist."""
+    path = resolve_path(cfg.pose_suite, root)
+    try:
+        suite = load_pose_suite(path, expected_task=cfg.task)
+    except SuiteError as exc:
+        raise ExperimentError(f"pose_suite: {exc}") from None
+    if cfg.pose_indices != "all":
+        bad = [i for i in cfg.pose_indices if i >= suite["count"]]
+        if bad:
+            raise ExperimentError(f"pose_indices: {bad} out of range for {cfg.pose_suite} "
+                                  f"({suite['count']} poses)")
+    return suite
+
+
+def check_experiment_files(cfg: ExperimentConfig, root=None) -> None:
+    """Check that the sim config, pose suite and every checkpoint (.safetensors + .json) exist."""
+    if not resolve_path(cfg.sim_config, root).is_file():
+        raise ExperimentError(f"sim_config: no such file {cfg.sim_config}")
+    load_experiment_suite(cfg, root)
+    for arm in cfg.arms:
+        for seed, stem in arm.checkpoints.items():
+            base = resolve_path(stem, root)
+            for suffix in (".safetensors", ".json"):
+                if not base.with_name(base.name + suffix).is_file():
+                    raise ExperimentError(f"arms.{arm.name}.checkpoints[{seed}]: missing "
+                                          f"checkpoint file {stem}{suffix}")
+
+
+def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
+                    check_files: bool = True) -> ExperimentConfig:
+    """ExperimentConfig from a YAML file, `overrides` on top, validated.
+
+    Args:
+        path: the config file.
+        overrides: top-level settings replacing the file's (see `parse_overrides`).
+        root: repository root for relative paths (see `repo_root`).
+        check_files: also check the pose suite, sim config and checkpoints on disk.
+    Raises:
+        ExperimentError: one line, naming the file and the field.
+    """
+    path = pathlib.Path(path)
+    try:
+        if not path.is_file():
+            raise ExperimentError("no such experiment config file")
+        try:
+            values = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            raise ExperimentError(f"malformed YAML{where} "
+                                  f"({getattr(exc, 'problem', None) or 'parse error'})") from None
+        if not isinstance(values, dict):
+            raise ExperimentError(f"expected a mapping of settings, got {type(values).__name__}")
+        for key in overrides or {}:
+            if key not in OVERRIDABLE:
+                raise ExperimentError(f"override: {key!r} is not an overridable setting")
+        values.update(overrides or {})
+        cfg = _build(ExperimentConfig, values, "experiment")
+        if check_files:
+            check_experiment_files(cfg, root)
+        return cfg
+    except ExperimentError as exc:
+        raise ExperimentError(f"{path}: {exc}") from None
+
+
+def experiment_hash(cfg: ExperimentConfig) -> str:
+    """sha256 hex of the canonical JSON (sorted keys, no spaces) of the resolved config."""
+    text = json.dumps(cfg.to_dict(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def selected_pose_indices(cfg: ExperimentConfig, suite: Dict[str, Any]) -> List[int]:
+    """The pose indices the experiment runs, in the order given ('all' = 0..count-1)."""
+    if cfg.pose_indices == "all":
+        return list(range(suite["count"]))
+    return list(cfg.pose_indices)
+
+
+def episode_grid(cfg: ExperimentConfig, suite: Dict[str, Any]) -> List[Episode]:
+    """Every (arm, seed, pose_index) to run, in a fixed order.
+
+    Order: seeds ascending (union over arms), then arms in config order, then poses; so one
+    policy process serves all poses of an (arm, seed), and an interrupted run has finished
+    whole seeds of every arm first (complete pairs for the comparison).
+    """
+    poses = selected_pose_indices(cfg, suite)
+    seeds = sorted({s for arm in cfg.arms for s in arm.seeds})
+    return [Episode(arm.name, seed, pose) for seed in seeds for arm in cfg.arms
+            if seed in arm.seeds for pose in poses]
+
+
+def episode_relpath(experiment: str, arm: str, seed: int, pose_index: int) -> pathlib.Path:
+    """Folder of one episode under the bags root: <experiment>/<arm>/seed<k>/pose<i>."""
+    return pathlib.Path(experiment) / arm / f"seed{seed}" / f"pose{pose_index}"

@@ -1,0 +1,137 @@
+import pytest
+
+from act_eval_orchestrator.core.experiment import (ExperimentError, episode_grid,
+                                                   episode_relpath, experiment_hash,
+                                                   load_experiment, load_experiment_suite,
+                                                   parse_overrides)
+from act_eval_orchestrator.core.pose_suite import generate_pose_suite, write_pose_suite
+from orchestrator_test_utils import experiment_values, write_yaml
+
+
+@pytest.fixture
+def root(tmp_path):
+    write_pose_suite(generate_pose_suite("transfer_cube", 4, 0),
+                     tmp_path / "config/poses/cube.yaml")
+    write_pose_suite(generate_pose_suite("insertion", 4, 0), tmp_path / "config/poses/ins.yaml")
+    return tmp_path
+
+
+def _write(root, values, name="exp.yaml"):
+    return write_yaml(root / "config/experiments" / name, values)
+
+
+def _error(root, values, **kwargs):
+    path = _write(root, values)
+    with pytest.raises(ExperimentError) as err:
+        load_experiment(path, root=root, **kwargs)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith(str(path))
+    return message
+
+
+def test_valid_config_defaults_hash_and_grid(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    cfg = load_experiment(_write(root, values), root=root)
+    assert cfg.episode_length_steps == 400 and cfg.sim_config == "config/sim_cpu.yaml"
+    assert cfg.arm("with_encoder").seeds == [0, 1]
+    assert cfg.arm("with_encoder").ensemble_k == 0.01 and cfg.arm("with_encoder").device == "cpu"
+    suite = load_experiment_suite(cfg, root)
+    grid = episode_grid(cfg, suite)
+    assert len(grid) == 2 * 2 * 4 and len(set(grid)) == len(grid)
+    # Seed-major, then arms in config order, then poses.
+    assert grid[:5] == [("with_encoder", 0, 0), ("with_encoder", 0, 1), ("with_encoder", 0, 2),
+                        ("with_encoder", 0, 3), ("without_encoder", 0, 0)]
+    assert grid[-1] == ("without_encoder", 1, 3) and grid[0].pose_index == 0
+    assert str(episode_relpath(cfg.name, *grid[0])) == "ablation/with_encoder/seed0/pose0"
+    # The hash is stable, and changes with any setting.
+    again = load_experiment(_write(root, values, "same.yaml"), root=root)
+    assert experiment_hash(again) == experiment_hash(cfg)
+    values["episode_length_steps"] = 300
+    changed = load_experiment(_write(root, values, "other.yaml"), root=root)
+    assert experiment_hash(changed) != experiment_hash(cfg)
+
+
+def test_pose_indices_and_scripted_arm(root):
+    values = {"name": "scripted_check", "task": "insertion", "pose_suite": "config/poses/ins.yaml",
+              "pose_indices": [3, 1], "arms": [{"name": "scripted", "policy": "scripted"}]}
+    experiment_values(root, "unused")  # writes config/sim_cpu.yaml
+    cfg = load_experiment(_write(root, values), root=root)
+    assert cfg.arms[0].seeds == [0] and cfg.compare is None
+    assert episode_grid(cfg, load_experiment_suite(cfg, root)) == [("scripted", 0, 3),
+                                                                    ("scripted", 0, 1)]
+    values["pose_indices"] = [9]
+    assert "pose_indices: [9] out of range" in _error(root, values)
+
+
+def test_overrides(root):
+    path = _write(root, experiment_values(root, "config/poses/cube.yaml"))
+    overrides = parse_overrides(["episode_length_steps=50", "record_images=none"])
+    cfg = load_experiment(path, overrides, root=root)
+    assert (cfg.episode_length_steps, cfg.record_images) == (50, "none")
+    with pytest.raises(ExperimentError, match="'arms' is not an overridable setting"):
+        parse_overrides(["arms=[]"])
+    with pytest.raises(ExperimentError, match="expected key=value"):
+        parse_overrides(["episode_length_steps"])
+    with pytest.raises(ExperimentError, match="record_images='some'"):
+        load_experiment(path, {"record_images": "some"}, root=root)
+
+
+def test_unknown_compare_arm(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    values["compare"] = ["with_encoder", "wihtout_encoder"]
+    assert "compare: unknown arm 'wihtout_encoder'" in _error(root, values)
+
+
+def test_missing_checkpoint(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    (root / "runs/without_encoder_s1/best.json").unlink()
+    message = _error(root, values)
+    assert "arms.without_encoder.checkpoints[1]: missing checkpoint file" in message
+    assert "runs/without_encoder_s1/best.json" in message
+
+
+def test_pose_suite_for_wrong_task(root):
+    values = experiment_values(root, "config/poses/ins.yaml")
+    message = _error(root, values)
+    assert "pose_suite:" in message and "for task 'insertion', expected 'transfer_cube'" in message
+
+
+def test_missing_pose_suite(root):
+    values = experiment_values(root, "config/poses/nope.yaml")
+    assert "no such pose suite file" in _error(root, values)
+
+
+def test_malformed_yaml(root):
+    path = root / "config/experiments/bad.yaml"
+    path.parent.mkdir(parents=True)
+    path.write_text("name: x\narms: [\n  - name: a\n")
+    with pytest.raises(ExperimentError, match=r"bad\.yaml: malformed YAML at line \d+"):
+        load_experiment(path, root=root)
+
+
+def test_unknown_keys(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    values["episode_lenght"] = 10
+    assert "unknown key(s) episode_lenght" in _error(root, values)
+    values = experiment_values(root, "config/poses/cube.yaml")
+    values["arms"][1]["chekpoints"] = {}
+    assert "arms[1]: unknown key(s) chekpoints" in _error(root, values)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda v: v["arms"].append(dict(v["arms"][0])), "duplicate arm name(s) with_encoder"),
+    (lambda v: v["arms"][0].update(name="../escape"), "is not a safe folder name"),
+    (lambda v: v["arms"][0].update(name="a.partial"), "is not a safe folder name"),
+    (lambda v: v.update(name="my exp"), "name='my exp' is not a safe folder name"),
+    (lambda v: v.pop("compare"), "compare: with 2 arms, name the two"),
+    (lambda v: v["arms"][0].update(policy="diffusion"), "policy='diffusion'"),
+    (lambda v: v["arms"][0].update(n_action_steps=10), "n_action_steps applies to"),
+    (lambda v: v["arms"][0].update(checkpoints={}), "act arm needs checkpoints"),
+    (lambda v: v.update(task="stacking"), "unknown task 'stacking'"),
+    (lambda v: v.pop("task"), "missing required key(s) task"),
+    (lambda v: v.update(episode_length_steps=0), "episode_length_steps must be a positive"),
+])
+def test_field_errors(root, edit, needle):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    edit(values)
+    assert needle in _error(root, values)
