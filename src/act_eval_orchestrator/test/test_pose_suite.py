@@ -94,7 +94,8 @@ def test_bad_arguments():
 
 
 @pytest.mark.parametrize("name, task, count, seed", [
-    ("transfer_cube_50", "transfer_cube", 50, 1000), ("transfer_cube_512", "transfer_cube", 512, 1001),
+    ("transfer_cube_50", "transfer_cube", 50, 1000),
+    ("transfer_cube_512", "transfer_cube", 512, 1001),
     ("insertion_50", "insertion", 50, 2000), ("insertion_512", "insertion", 512, 2001),
 ])
 def test_shipped_suites_load_and_regenerate(name, task, count, seed):

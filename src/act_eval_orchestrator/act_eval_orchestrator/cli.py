@@ -1,0 +1,100 @@
+"""`act-eval`: the orchestrator's command line.
+
+    act-eval poses --task transfer_cube --count 50 --seed 1000 --out config/poses/NAME.yaml
+    act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
+    act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
+    act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR] [--compare ARM_A ARM_B]
+
+Errors (bad config, existing output, nothing to report) print one line and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+
+def _cmd_poses(args) -> int:
+    from .core.pose_suite import generate_pose_suite, write_pose_suite
+
+    suite = generate_pose_suite(args.task, args.count, args.seed)
+    path = write_pose_suite(suite, args.out)
+    print(f"{suite['task']}: {suite['count']} poses (seed {suite['seed']}), content hash "
+          f"{suite['content_hash'][:16]} -> {path}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .runner import run_main  # lazily: the runner imports rclpy and the node machinery
+
+    result = run_main(args)
+    return int(result or 0)
+
+
+def _cmd_report(args) -> int:
+    from .core.report import build_results, write_report
+
+    def warn(message: str) -> None:
+        print(f"act-eval report: warning: {message}", file=sys.stderr)
+
+    results = build_results(args.dirs, compare=args.compare, warn=warn)
+    out = pathlib.Path(args.out) if args.out else pathlib.Path(args.dirs[0])
+    json_path, md_path, png_path = write_report(results, out)
+    print(md_path.read_text(encoding="utf-8").split("\n## Per seed")[0].rstrip())
+    print(f"\nreport: {md_path}\nresults: {json_path}\nplot: {png_path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="act-eval", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    poses = sub.add_parser("poses", help="draw a pose suite once and store it with its hash")
+    poses.add_argument("--task", required=True, choices=("transfer_cube", "insertion"))
+    poses.add_argument("--count", required=True, type=int, help="number of poses")
+    poses.add_argument("--seed", required=True, type=int, help="seed of the pose generator")
+    poses.add_argument("--out", required=True, help="suite file to create (never overwritten)")
+    poses.set_defaults(handler=_cmd_poses)
+
+    run = sub.add_parser("run", help="run an experiment through the ROS 2 nodes")
+    run.add_argument("config", help="experiment config, e.g. config/experiments/NAME.yaml")
+    run.add_argument("--attach", action="store_true",
+                     help="drive sim and policy nodes already started with `ros2 run`")
+    run.add_argument("--arm", default=None, help="with --attach: the arm the running policy "
+                                                 "node serves")
+    run.add_argument("--seed", default=None, type=int, help="with --attach: its training seed")
+    run.add_argument("--bags", default=None, help="bags root folder (default bags/)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a top-level experiment setting (repeatable)")
+    run.set_defaults(handler=_cmd_run)
+
+    report = sub.add_parser("report", help="score finished episodes and compare arms")
+    report.add_argument("dirs", nargs="+", help="experiment folders bags/<experiment>, one per "
+                                                "task")
+    report.add_argument("--out", default=None, help="output folder (default: the first DIR)")
+    report.add_argument("--compare", nargs=2, default=None, metavar=("ARM_A", "ARM_B"),
+                        help="difference reported = ARM_A minus ARM_B (default: the "
+                             "experiment's compare)")
+    report.set_defaults(handler=_cmd_report)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except (ValueError, OSError) as exc:
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"act-eval {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"act-eval {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"act-eval {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,338 @@
+"""The report: finished episodes -> per-seed rates, paired differences -> results.json/.md/.png.
+
+Layout read: bags/<experiment>/<arm>/seed<k>/pose<i>/episode.json, one per finished episode
+(folders with '.partial' in their name, and hidden staging folders such as '.staging-<pid>',
+are unfinished and skipped). Success is re-scored from each episode's recorded rewards (and
+must agree with the max_reward it records). Which two arms are compared comes from the
+`compare` argument, else `compare` in <experiment>/experiment.yaml or experiment.json (the
+resolved config beside the bags), else, with exactly two arms, their sorted names (warned).
+
+Rates are fractions in results.json and percent in results.md and the plot.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+import yaml
+
+from . import stats
+from .scoring import N_STAGES, score_episode
+
+EPISODE_FORMAT = "act-episode/1"
+RESULTS_FORMAT = "act-results/1"
+EPISODE_KEYS = ("format", "experiment", "experiment_hash", "task", "arm", "seed", "pose_index",
+                "pose_suite_hash", "rewards", "max_reward")
+TASK_TITLES = {"transfer_cube": "Transfer Cube", "insertion": "Insertion"}
+
+
+class ReportError(ValueError):
+    """Nothing to report or an unreadable episode; the message is one line naming the path."""
+
+
+def collect_episodes(experiment_dir) -> List[Dict[str, Any]]:
+    """Every finished episode.json under `experiment_dir`, re-scored, in path order; folders
+    named '*.partial*' or starting with '.' (staging) are skipped.
+
+    Each returned dict is the file's content plus `score` (see `score_episode`) and `folder`
+    (the episode folder relative to `experiment_dir`).
+    Raises:
+        ReportError: a missing folder, unreadable JSON, wrong format, missing keys, a recorded
+            max_reward that disagrees with the rewards, or the same (arm, seed, pose) twice.
+    """
+    root = pathlib.Path(experiment_dir)
+    if not root.is_dir():
+        raise ReportError(f"{root}: no such experiment folder")
+    episodes, seen = [], {}
+    for path in sorted(root.rglob("episode.json")):
+        rel = path.relative_to(root)
+        if any(".partial" in part or part.startswith(".") for part in rel.parts):
+            continue  # unfinished: a '*.partial*' folder or a hidden staging folder
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise ReportError(f"{path}: unreadable episode record ({exc})") from None
+        if not isinstance(record, dict) or record.get("format") != EPISODE_FORMAT:
+            raise ReportError(f"{path}: not an {EPISODE_FORMAT} record")
+        missing = [key for key in EPISODE_KEYS if key not in record]
+        if missing:
+            raise ReportError(f"{path}: missing key(s) {', '.join(missing)}")
+        try:
+            score = score_episode(record["rewards"])
+        except (TypeError, ValueError) as exc:
+            raise ReportError(f"{path}: {exc}") from None
+        if record["max_reward"] != score["max_reward"]:
+            raise ReportError(f"{path}: max_reward {record['max_reward']} disagrees with its "
+                              f"rewards (max {score['max_reward']})")
+        key = (record["experiment"], record["arm"], record["seed"], record["pose_index"])
+        if key in seen:
+            raise ReportError(f"{path}: episode {key[1:]} also recorded in {seen[key]}")
+        seen[key] = rel.parent
+        episodes.append(dict(record, score=score, folder=str(rel.parent)))
+    return episodes
+
+
+def _read_compare(experiment_dir: pathlib.Path) -> Optional[List[str]]:
+    for name in ("experiment.yaml", "experiment.json"):
+        path = experiment_dir / name
+        if path.is_file():
+            try:
+                data = yaml.safe_load(path.read_text(encoding="utf-8"))  # JSON is YAML too
+            except yaml.YAMLError:
+                raise ReportError(f"{path}: malformed experiment record") from None
+            if isinstance(data, dict) and data.get("compare"):
+                return list(data["compare"])
+    return None
+
+
+def _choose_compare(folder: pathlib.Path, arms: List[str], compare, warn) -> Optional[List[str]]:
+    compare = list(compare) if compare else _read_compare(folder)
+    if compare:
+        unknown = [a for a in compare if a not in arms]
+        if len(compare) != 2 or unknown:
+            raise ReportError(f"{folder}: compare {compare} must name two of the arms "
+                              f"{', '.join(arms)}")
+        return compare
+    if len(arms) == 2:
+        warn(f"{folder}: no compare arms recorded; reporting {arms[0]} minus {arms[1]}")
+        return sorted(arms)
+    if len(arms) > 2:
+        warn(f"{folder}: {len(arms)} arms and no compare recorded; no paired difference")
+    return None
+
+
+def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=None,
+                         confidence: float = 0.95,
+                         warn: Callable[[str], None] = lambda m: None) -> Dict[str, Any]:
+    """One experiment's results from its episodes (all of one experiment and task).
+
+    Returns:
+        experiment, task, compare, arms {arm: {per_seed {seed: {success_rate,
+        stage_reach_rates [4], n_episodes}}, mean, sd, n_seeds, stage_reach_means [4]}},
+        difference (see `stats.summarize_differences`, rates as fractions) or None, and
+        provenance.
+    """
+    folder = pathlib.Path(folder)
+    names = sorted({e["experiment"] for e in episodes})
+    tasks = sorted({e["task"] for e in episodes})
+    if len(names) > 1 or len(tasks) > 1:
+        raise ReportError(f"{folder}: holds episodes of several experiments/tasks "
+                          f"({', '.join(names + tasks)}); pass each experiment folder")
+    cells: Dict[str, Dict[int, List[Dict[str, Any]]]] = {}
+    for e in episodes:
+        cells.setdefault(e["arm"], {}).setdefault(int(e["seed"]), []).append(e)
+    arms = {}
+    for arm in sorted(cells):
+        per_seed = {}
+        for seed in sorted(cells[arm]):
+            scores = [e["score"] for e in cells[arm][seed]]
+            per_seed[seed] = {
+                "success_rate": stats.success_rate([s["success"] for s in scores]),
+                "stage_reach_rates": [stats.success_rate([s["stages_reached"][k] for s in scores])
+                                      for k in range(N_STAGES)],
+                "n_episodes": len(scores),
+            }
+        summary = stats.summarize_arm({s: c["success_rate"] for s, c in per_seed.items()})
+        summary["per_seed"] = per_seed
+        summary["stage_reach_means"] = [
+            stats.mean_sd([c["stage_reach_rates"][k] for c in per_seed.values()])[0]
+            for k in range(N_STAGES)]
+        arms[arm] = summary
+    _warn_incomplete(folder, cells, warn)
+    chosen = _choose_compare(folder, sorted(arms), compare, warn)
+    difference = None
+    if chosen:
+        rates = [{s: c["success_rate"] for s, c in arms[a]["per_seed"].items()} for a in chosen]
+        try:
+            difference = stats.compare_arms(rates[0], rates[1], confidence)
+        except ValueError as exc:
+            raise ReportError(f"{folder}: {exc}") from None
+    return {"experiment": names[0], "task": tasks[0], "compare": chosen, "arms": arms,
+            "difference": difference, "provenance": _provenance(folder, cells, warn)}
+
+
+def _warn_incomplete(folder, cells, warn) -> None:
+    counts = {(arm, seed): len(eps) for arm, by_seed in cells.items() for seed, eps in
+              by_seed.items()}
+    poses = {key: sorted(e["pose_index"] for e in cells[key[0]][key[1]]) for key in counts}
+    if len(set(counts.values())) > 1:
+        listing = ", ".join(f"{a}/seed{s}: {n}" for (a, s), n in sorted(counts.items()))
+        warn(f"{folder}: incomplete grid, episodes per arm/seed differ ({listing})")
+    elif len({tuple(p) for p in poses.values()}) > 1:
+        warn(f"{folder}: arms/seeds ran different poses; pairs are not on the same poses")
+
+
+def _unique(values, what: str, warn) -> Any:
+    distinct = sorted({v for v in values if v is not None}, key=str)
+    if len(distinct) > 1:
+        warn(f"{what}: several values seen ({', '.join(map(str, distinct))})")
+        return distinct
+    return distinct[0] if distinct else None
+
+
+def _provenance(folder, cells, warn) -> Dict[str, Any]:
+    every = [e for by_seed in cells.values() for eps in by_seed.values() for e in eps]
+    checkpoints = {arm: {seed: _unique([e.get("checkpoint_sha256") for e in eps],
+                                       f"{folder}: {arm}/seed{seed} checkpoint sha256", warn)
+                         for seed, eps in by_seed.items()} for arm, by_seed in cells.items()}
+    return {
+        "experiment_hash": _unique([e["experiment_hash"] for e in every],
+                                   f"{folder}: experiment hash", warn),
+        "pose_suite": _unique([e.get("pose_suite") for e in every], f"{folder}: pose suite",
+                              lambda m: None),
+        "pose_suite_hash": _unique([e["pose_suite_hash"] for e in every],
+                                   f"{folder}: pose suite hash", warn),
+        "code_revisions": sorted({str(e.get("code_revision")) for e in every}),
+        "checkpoint_sha256": checkpoints,
+        "episodes_per_arm_seed": {arm: {seed: len(eps) for seed, eps in by_seed.items()}
+                                  for arm, by_seed in cells.items()},
+        "n_episodes": len(every),
+    }
+
+
+def build_results(experiment_dirs: Sequence, compare=None, confidence: float = 0.95,
+                  warn: Callable[[str], None] = lambda m: None) -> Dict[str, Any]:
+    """Results over one or more experiment folders (one task each), aggregated with equal
+    task weights when there are several.
+
+    Raises:
+        ReportError: a folder with no finished episodes, or two folders for the same task.
+    """
+    per_task: Dict[str, Dict[str, Any]] = {}
+    for folder in experiment_dirs:
+        episodes = collect_episodes(folder)
+        if not episodes:
+            raise ReportError(f"{folder}: no finished episodes (episode.json) to report")
+        result = summarize_experiment(folder, episodes, compare, confidence, warn)
+        if result["task"] in per_task:
+            raise ReportError(f"{folder}: a second experiment for task {result['task']} "
+                              f"({per_task[result['task']]['experiment']} is the first)")
+        per_task[result["task"]] = result
+    aggregate = None
+    if len(per_task) > 1:
+        compares = {tuple(r["compare"] or ()) for r in per_task.values()}
+        if len(compares) > 1:
+            warn(f"experiments compare different arms ({sorted(compares)}); no aggregate "
+                 f"difference")
+        aggregate = stats.aggregate_tasks(
+            {task: {"arms": {a: {s: c["success_rate"] for s, c in arm["per_seed"].items()}
+                             for a, arm in r["arms"].items()},
+                    "difference": r["difference"]["per_seed"]
+                    if r["difference"] and len(compares) == 1 else None}
+             for task, r in per_task.items()}, confidence)
+    return {"format": RESULTS_FORMAT, "confidence": confidence,
+            "experiments": [r["experiment"] for r in per_task.values()],
+            "tasks": per_task, "aggregate": aggregate}
+
+
+def _pct(value: Optional[float], signed: bool = False) -> str:
+    if value is None:
+        return "-"
+    return f"{100 * value:+.1f}" if signed else f"{100 * value:.1f}"
+
+
+def render_markdown(results: Dict[str, Any]) -> str:
+    """results.md: the arms table (like ACT's Table II), then the paired-difference table."""
+    tasks = list(results["tasks"])
+    aggregate = results["aggregate"]
+    columns = [TASK_TITLES.get(t, t) for t in tasks] + (["Aggregate"] if aggregate else [])
+    arms = sorted({a for r in results["tasks"].values() for a in r["arms"]})
+    conf = round(100 * results["confidence"])
+    lines = [f"# Results: {', '.join(results['experiments'])}", "",
+             "Success rate (%) per arm: mean (SD) across training seeds, n = seeds; every arm "
+             "ran the same pose suite" + ("; aggregate = equal task weights." if aggregate
+                                          else "."), "",
+             "| Arm | " + " | ".join(columns) + " |",
+             "|:--|" + "--:|" * len(columns)]
+    for arm in arms:
+        cells = []
+        for summary in [results["tasks"][t]["arms"].get(arm) for t in tasks] + (
+                [aggregate["arms"].get(arm)] if aggregate else []):
+            cells.append("-" if summary is None else
+                         f"{_pct(summary['mean'])} ({_pct(summary['sd'])}), n={summary['n_seeds']}")
+        lines.append(f"| {arm} | " + " | ".join(cells) + " |")
+    rows = [(TASK_TITLES.get(t, t), r["difference"], r["compare"])
+            for t, r in results["tasks"].items() if r["difference"]]
+    if aggregate and aggregate["difference"]:
+        rows.append(("Aggregate", aggregate["difference"], rows[0][2]))
+    if rows:
+        a, b = rows[0][2]
+        lines += ["", f"## Paired difference: {a} minus {b} (percentage points, paired by seed)",
+                  "", f"| Task | Mean | SD | {conf}% CI (t) | n seeds | Per seed |",
+                  "|:--|--:|--:|--:|--:|:--|"]
+        for title, diff, _ in rows:
+            ci = diff["ci"]
+            ci_text = f"[{_pct(ci[0], True)}, {_pct(ci[1], True)}]" if ci else "-"
+            seeds = ", ".join(f"s{s}: {_pct(d, True)}" for s, d in diff["per_seed"].items())
+            lines.append(f"| {title} | {_pct(diff['mean'], True)} | {_pct(diff['sd'])} | "
+                         f"{ci_text} | {diff['n_seeds']} | {seeds} |")
+    lines += ["", "## Per seed (success %, then stages 1-4 reached %)", "",
+              "| Task | Arm | Seed | Episodes | Success | Stage 1 | Stage 2 | Stage 3 | Stage 4 |",
+              "|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
+    for task, r in results["tasks"].items():
+        for arm, summary in r["arms"].items():
+            for seed, cell in summary["per_seed"].items():
+                stages = " | ".join(_pct(v) for v in cell["stage_reach_rates"])
+                lines.append(f"| {TASK_TITLES.get(task, task)} | {arm} | {seed} | "
+                             f"{cell['n_episodes']} | {_pct(cell['success_rate'])} | {stages} |")
+    lines += ["", "## Provenance", ""]
+    for task, r in results["tasks"].items():
+        p = r["provenance"]
+        lines.append(f"- {r['experiment']} ({task}): experiment hash {p['experiment_hash']}, "
+                     f"pose suite {p['pose_suite']} ({p['pose_suite_hash']}), "
+                     f"{p['n_episodes']} episodes, code {', '.join(p['code_revisions'])}")
+    return "\n".join(lines) + "\n"
+
+
+def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
+    """results.png: one panel per task (+ aggregate): per-seed success marks (jittered) per
+    arm and the arm's mean with an SD error bar, like ACT's Fig. 1b."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    panels = [(TASK_TITLES.get(t, t), {a: (s["per_seed"], s["mean"], s["sd"])
+                                        for a, s in r["arms"].items()})
+              for t, r in results["tasks"].items()]
+    if results["aggregate"]:
+        panels.append(("Aggregate", {a: (s["per_seed"], s["mean"], s["sd"])
+                                     for a, s in results["aggregate"]["arms"].items()}))
+    arms = sorted({a for _, by_arm in panels for a in by_arm})
+    rng = np.random.default_rng(0)  # fixed jitter: the same results give the same picture
+    fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 2.4 * len(panels), 3.6),
+                             sharey=True, squeeze=False)
+    for ax, (title, by_arm) in zip(axes[0], panels):
+        for x, arm in enumerate(arms):
+            if arm not in by_arm:
+                continue
+            per_seed, mean, sd = by_arm[arm]
+            rates = [c["success_rate"] if isinstance(c, dict) else c for c in per_seed.values()]
+            ax.scatter(x + rng.uniform(-0.12, 0.12, len(rates)), 100 * np.array(rates),
+                       s=18, alpha=0.7, color=f"C{x}", zorder=2)
+            ax.errorbar(x + 0.28, 100 * mean, yerr=None if sd is None else 100 * sd, fmt="D",
+                        color="black", capsize=4, markersize=5, zorder=3)
+        ax.set_title(title)
+        ax.set_xticks(range(len(arms)))
+        ax.set_xticklabels(arms, rotation=20, ha="right", fontsize=8)
+        ax.set_xlim(-0.6, len(arms) - 0.2)
+        ax.set_ylim(-5, 105)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("success rate (%)")
+    fig.suptitle("dots: training seeds; diamond: mean ± SD across seeds", fontsize=8, y=0.99)
+    fig.tight_layout()
+    path = pathlib.Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_report(results: Dict[str, Any], out_dir) -> Tuple[pathlib.Path, ...]:
+    """Write results.json, results.md and results.png into `out_dir` (created); their paths."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    json_path, md_path = out / "results.json", out / "results.md"
+    json_path.write_text(json.dumps(results, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    md_path.write_text(render_markdown(results), encoding="utf-8")
+    return json_path, md_path, plot_results(results, out / "results.png")
