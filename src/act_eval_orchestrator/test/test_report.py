@@ -29,7 +29,8 @@ def make_experiment(folder, successes, task="transfer_cube", name="ablation", co
 def test_collect_skips_partial_and_checks_records(tmp_path):
     folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
     write_episode(folder, "with_encoder", 9, 0, SUCCESS, folder="with_encoder/seed9/pose0.partial")
-    write_episode(folder, "with_encoder", 0, 1, SUCCESS, folder="with_encoder/seed0/.staging-7/pose1")
+    write_episode(folder, "with_encoder", 0, 1, SUCCESS,
+                  folder="with_encoder/seed0/.staging-7/pose1")
     episodes = collect_episodes(folder)
     assert len(episodes) == 24 and all(e["seed"] != 9 for e in episodes)
     write_episode(folder, "with_encoder", 0, 5, FAIL, max_reward=4)
@@ -121,3 +122,13 @@ def test_report_refuses_empty_folder(tmp_path, capsys):
     assert err.count("\n") == 1 and "no finished episodes" in err
     assert not (folder / "results.json").exists()
     assert main(["report", str(tmp_path / "missing")]) == 2
+
+
+def test_unpaired_seed_warns_and_is_left_out(tmp_path):
+    folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
+    for pose in range(4):
+        (folder / f"without_encoder/seed2/pose{pose}/episode.json").unlink()
+    warnings = []
+    results = build_results([folder], warn=warnings.append)
+    assert results["tasks"]["transfer_cube"]["difference"]["per_seed"] == {0: 0.5, 1: 0.25}
+    assert len(warnings) == 1 and "the difference uses the seeds both have" in warnings[0]

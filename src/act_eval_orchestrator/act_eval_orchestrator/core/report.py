@@ -144,6 +144,9 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
     difference = None
     if chosen:
         rates = [{s: c["success_rate"] for s, c in arms[a]["per_seed"].items()} for a in chosen]
+        if set(rates[0]) != set(rates[1]):
+            warn(f"{folder}: {chosen[0]} has seeds {sorted(rates[0])}, {chosen[1]} has "
+                 f"{sorted(rates[1])}; the difference uses the seeds both have")
         try:
             difference = stats.compare_arms(rates[0], rates[1], confidence)
         except ValueError as exc:
