@@ -65,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", default=None, type=int, help="with --attach: its training seed")
     run.add_argument("--bags", default=None, help="bags root folder (default bags/)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--no-report", action="store_true", help="do not write the report at the end")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a top-level experiment setting (repeatable)")
     run.set_defaults(handler=_cmd_run)

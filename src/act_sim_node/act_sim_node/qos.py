@@ -12,3 +12,10 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.BEST_EFFORT)
+
+#: For passive observers that must see every message (the recorder): same reliability and
+#: durability as OBSERVATION_QOS, but a deep reader queue so that a slow reader does not
+#: lose samples it has not taken yet.
+RECORDER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)

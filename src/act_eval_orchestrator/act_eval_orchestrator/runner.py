@@ -1,0 +1,255 @@
+"""`act-eval run`: replay a pose suite across arms and seeds through the ROS 2 nodes.
+
+Layering: `run_episode` (one reset + lockstep episode, recorded) -> `run_experiment` (the
+grid: one sim process, one policy process per (arm, seed), resumable) -> `run_main` (CLI).
+The runner never computes a command itself: it starts (or, with --attach, finds) the nodes,
+sets each pose, resets the sim, and records what crosses ROS until the episode is done.
+Finished episodes are skipped on a rerun; unfinished ones leave no bag and are redone.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import time
+from typing import Dict, List, Optional
+
+import rclpy
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from std_srvs.srv import Trigger
+
+from act_sim_node.core.config import load_sim_config
+
+from .core.bagfile import is_finished_episode, remove_staging, write_episode_bag
+from .core.experiment import (episode_grid, episode_relpath, experiment_hash, load_experiment,
+                              load_experiment_suite, parse_overrides, resolve_path)
+from .core.scoring import score_episode
+from .launch import NodeProcess, claim_ros_domain_id
+from .recorder import EpisodeRecorder
+
+
+class EpisodeFailed(RuntimeError):
+    """An episode that could not be completed (a node died or stopped answering)."""
+
+
+def code_revision() -> str:
+    root = pathlib.Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.environ.get("ACT_HARNESS_ROOT", root),
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        return rev or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class Controller:
+    """Parameter + reset service calls to the sim, spinning the recorder meanwhile."""
+
+    def __init__(self, recorder: EpisodeRecorder, sim_node_name: str = "act_sim"):
+        self.recorder = recorder
+        self.reset_client = recorder.create_client(Trigger, "reset")
+        self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
+
+    def _call(self, client, request, timeout_s: float):
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise EpisodeFailed(f"service {client.srv_name} not available within {timeout_s} s")
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.recorder, future, timeout_sec=timeout_s)
+        if not future.done():
+            raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
+        return future.result()
+
+    def set_pose(self, pose, timeout_s: float = 30.0) -> None:
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                               double_array_value=[float(v) for v in pose])
+        result = self._call(self.param_client, SetParameters.Request(
+            parameters=[Parameter(name="initial_pose", value=value)]), timeout_s).results[0]
+        if not result.successful:
+            raise ValueError(f"sim refused the pose: {result.reason}")
+
+    def reset(self, timeout_s: float = 30.0) -> dict:
+        reply = self._call(self.reset_client, Trigger.Request(), timeout_s)
+        if not reply.success:
+            raise ValueError(f"sim refused the reset: {reply.message}")
+        return json.loads(reply.message)
+
+
+def run_episode(controller: Controller, pose, steps: int, processes: List[NodeProcess],
+                first_step_timeout_s: float = 60.0, step_timeout_s: float = 10.0) -> dict:
+    """Reset the sim to `pose` and record until step `steps` is observed.
+
+    Returns the recorder's data for the episode plus "episode" (its id) and "wall_time_s".
+    Raises EpisodeFailed if a process dies or no message arrives for `step_timeout_s`.
+    """
+    recorder = controller.recorder
+    deadline = time.monotonic() + first_step_timeout_s
+    while not recorder.connected():   # the recorder must hear every publisher from step 0 on
+        rclpy.spin_once(recorder, timeout_sec=0.05)
+        if time.monotonic() > deadline:
+            raise EpisodeFailed(f"recorder could not connect to every topic within {first_step_timeout_s} s")
+    controller.set_pose(pose)
+    started = time.monotonic()
+    info = controller.reset()
+    episode = int(info["episode"])
+    recorder.discard_before(episode)
+    while not recorder.finished(episode, steps):
+        rclpy.spin_once(recorder, timeout_sec=0.05)
+        for proc in processes:
+            if not proc.alive():
+                raise EpisodeFailed(f"{proc.name} exited (code {proc.proc.returncode}):\n{proc.log_tail()}")
+        seen_steps = len(recorder.rewards.get(episode, {}))
+        limit = first_step_timeout_s if seen_steps <= 1 else step_timeout_s
+        if time.monotonic() - recorder.last_activity > limit:
+            raise EpisodeFailed(f"no progress for {limit} s at step {seen_steps - 1} of episode "
+                                f"{episode}; missing {recorder.missing(episode, steps)}")
+    data = recorder.take(episode)
+    data.update(episode=episode, wall_time_s=round(time.monotonic() - started, 3))
+    return data
+
+
+def _policy_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
+    if arm.policy == "scripted":
+        return {"task": task, "episode_length_steps": steps}
+    return {"checkpoint": str(resolve_path(arm.checkpoints[seed])), "execution": arm.execution,
+            "n_action_steps": int(arm.n_action_steps or 0), "ensemble_k": float(arm.ensemble_k),
+            "device": arm.device, "num_threads": 1}
+
+
+def _checkpoint_sha256(arm, seed: int) -> Optional[str]:
+    if arm.policy == "scripted":
+        return None
+    from act_policy_node.core.checkpoint import checkpoint_sha256
+
+    return checkpoint_sha256(resolve_path(arm.checkpoints[seed]))
+
+
+def _write_experiment_record(cfg, folder: pathlib.Path) -> None:
+    """bags/<experiment>/experiment.json: the resolved config and its hash. A rerun must use
+    the same config: a different one under the same name would mix results, so it is refused."""
+    record = {"experiment_hash": experiment_hash(cfg), **cfg.to_dict()}
+    path = folder / "experiment.json"
+    if path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("experiment_hash") != record["experiment_hash"]:
+            raise ValueError(f"{folder} holds episodes of a different config named {cfg.name!r} "
+                             f"(hash {str(old.get('experiment_hash'))[:12]}); rename the experiment "
+                             f"or use another --bags folder")
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+
+
+def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool = True,
+                   only_arm: Optional[str] = None, only_seed: Optional[int] = None) -> dict:
+    """Run every unfinished (arm, seed, pose) of the grid; returns counts.
+
+    Without `attach`, starts `act_sim_node sim` once and `act_policy_node policy` (or
+    `scripted_policy`) per (arm, seed), in a ROS domain of this run's own. With `attach`,
+    drives the nodes already running in the current ROS_DOMAIN_ID (one arm and seed).
+    """
+    from tqdm import tqdm
+
+    bags_root = pathlib.Path(bags_root)
+    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
+    steps = int(cfg.episode_length_steps or sim_cfg.episode_steps)
+    grid = [e for e in episode_grid(cfg, suite)
+            if (only_arm is None or e.arm == only_arm) and (only_seed is None or e.seed == only_seed)]
+    todo = [e for e in grid if not is_finished_episode(bags_root / episode_relpath(cfg.name, *e))]
+    for folder in {(bags_root / episode_relpath(cfg.name, *e)).parent for e in todo}:
+        remove_staging(folder)  # leftovers of an interrupted run never count
+    summary = {"grid": len(grid), "skipped": len(grid) - len(todo), "recorded": 0, "bags": str(bags_root / cfg.name)}
+    if not todo:
+        return summary
+    _write_experiment_record(cfg, bags_root / cfg.name)
+    env = dict(os.environ)
+    if not attach:
+        env["ROS_DOMAIN_ID"] = str(claim_ros_domain_id())
+    logs = bags_root / cfg.name / "logs"
+    rclpy.init(domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
+    arms = {a.name: a for a in cfg.arms}
+    exp_hash, revision = experiment_hash(cfg), code_revision()
+    processes: List[NodeProcess] = []
+    sim = None
+    try:
+        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k)
+        controller = Controller(recorder)
+        if not attach:
+            sim = NodeProcess("act_sim_node", "sim", {
+                "config": str(resolve_path(cfg.sim_config)), "task": cfg.task,
+                "episode_length_steps": steps, "initial_pose": list(suite["poses"][todo[0].pose_index])},
+                logs / "sim.log", env)
+            processes.append(sim)
+        bar = tqdm(total=len(todo), desc=f"{cfg.name}", unit="ep", disable=not progress)
+        current, policy = None, None
+        for e in todo:
+            arm = arms[e.arm]
+            if not attach and current != (e.arm, e.seed):
+                if policy is not None:
+                    policy.stop()
+                    processes.remove(policy)
+                exe = "scripted_policy" if arm.policy == "scripted" else "policy"
+                policy = NodeProcess("act_policy_node", exe, _policy_params(arm, e.seed, cfg.task, steps),
+                                     logs / f"{e.arm}_seed{e.seed}.log", env)
+                processes.append(policy)
+                current = (e.arm, e.seed)
+            pose = suite["poses"][e.pose_index]
+            data = run_episode(controller, pose, steps, processes)
+            rewards = [int(data["rewards"][k]["reward"]) for k in range(1, steps + 1)]
+            score = score_episode(rewards)
+            episode = {
+                "format": "act-episode/1", "experiment": cfg.name, "experiment_hash": exp_hash,
+                "task": cfg.task, "arm": e.arm, "seed": e.seed, "pose_index": e.pose_index,
+                "initial_pose": [float(v) for v in pose], "pose_suite": cfg.pose_suite,
+                "pose_suite_hash": suite["content_hash"], "policy": arm.policy,
+                "checkpoint": arm.checkpoints.get(e.seed) if arm.policy != "scripted" else None,
+                "checkpoint_sha256": _checkpoint_sha256(arm, e.seed),
+                "execution": arm.execution if arm.policy != "scripted" else "scripted",
+                "n_action_steps": arm.n_action_steps, "ensemble_k": arm.ensemble_k,
+                "episode_length_steps": steps, "code_revision": revision, "rewards": rewards,
+                "max_reward": score["max_reward"], "success": score["success"],
+                "stages_reached": score["stages_reached"], "wall_time_s": data["wall_time_s"],
+                "sim_episode_id": data["episode"], "record_images": cfg.record_images,
+                "record_every_k": cfg.record_every_k, "frame_sha256": {
+                    cam: [hashes.get(k) for k in range(steps + 1)] for cam, hashes in data["frame_sha256"].items()},
+                "sim_config": sim_cfg.to_dict(),
+            }
+            messages = sorted(data["messages"], key=lambda m: m[2])
+            write_episode_bag(bags_root / episode_relpath(cfg.name, *e), messages, episode)
+            summary["recorded"] += 1
+            bar.update(1)
+            bar.set_postfix(arm=e.arm, seed=e.seed, success=score["success"])
+        bar.close()
+    finally:
+        for proc in processes:
+            proc.stop()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return summary
+
+
+def run_main(args) -> int:
+    """CLI entry (`act-eval run CONFIG [--attach --arm A --seed S] [--bags DIR] [--set k=v]`)."""
+    cfg = load_experiment(args.config, parse_overrides(getattr(args, "set", None)))
+    suite = load_experiment_suite(cfg)
+    bags_root = pathlib.Path(args.bags) if getattr(args, "bags", None) else resolve_path("bags")
+    attach = bool(getattr(args, "attach", False))
+    only_arm, only_seed = getattr(args, "arm", None), getattr(args, "seed", None)
+    if attach and (only_arm is None or only_seed is None) and len(episode_grid(cfg, suite)) and \
+            len({(e.arm, e.seed) for e in episode_grid(cfg, suite)}) > 1:
+        raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
+    started = time.time()
+    summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arm=only_arm, only_seed=only_seed,
+                             progress=not getattr(args, "quiet", False))
+    print(f"{cfg.name}: recorded {summary['recorded']} episode(s), skipped {summary['skipped']} "
+          f"already finished, of {summary['grid']} in {time.time() - started:.0f} s -> {summary['bags']}")
+    if not getattr(args, "no_report", False):
+        from .core.report import build_results, write_report
+
+        folder = pathlib.Path(summary["bags"])
+        results = build_results([folder], warn=lambda m: print(f"act-eval run: warning: {m}"))
+        json_path, md_path, png_path = write_report(results, folder)
+        print(md_path.read_text(encoding="utf-8").split("\n## Per seed")[0].rstrip())
+        print(f"\nreport: {md_path}\nresults: {json_path}\nplot: {png_path}")
+    return 0

@@ -1,0 +1,155 @@
+"""End to end through real processes: two ACT arms (with / without the CVAE encoder), two
+training seeds, two poses, a few steps; bags read back with rosbags and with mcap; every
+recorded command equals the in-process policy's output for the recorded observation; a
+rerun skips finished episodes and redoes a missing one."""
+import argparse
+import json
+import pathlib
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from act_policy_node.core.config import load_config
+from act_policy_node.core.inference import ActPolicy
+from act_policy_node.training.trainer import train
+from act_eval_orchestrator.core.bagfile import read_bag_messages
+from act_eval_orchestrator.runner import run_main
+from nodeproc import ROOT
+
+STEPS, H, W = 12, 24, 32
+TINY = ["image_height_px=24", "image_width_px=32", "hidden_dim=32", "n_heads=2", "ff_dim=64",
+        "enc_layers=1", "dec_layers=1", "vae_enc_layers=1", "latent_dim=4", "chunk_size_steps=5",
+        "batch_size=2", "num_workers=0", "val_every_steps=0", "checkpoint_every_steps=0",
+        "steps=2", "split=all", "bf16_autocast=false", "channels_last=false"]
+
+
+def tiny_dataset(folder: pathlib.Path) -> pathlib.Path:
+    rng = np.random.default_rng(0)
+    folder.mkdir(parents=True)
+    base = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.5] * 2)
+    for i in range(3):
+        action = base + 0.05 * rng.standard_normal((20, 14))
+        with h5py.File(folder / f"episode_{i}.hdf5", "w") as f:
+            f.attrs["sim"] = True
+            f["/observations/qpos"] = action + 0.01
+            f["/observations/qvel"] = np.zeros_like(action)
+            f["/observations/images/top"] = rng.integers(0, 255, (20, H, W, 3), dtype=np.uint8)
+            f["/action"] = action
+    return folder
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("e2e")
+    data = tiny_dataset(tmp / "data")
+    checkpoints = {}
+    for variant in ("encoder", "no_encoder"):
+        for seed in (0, 1):
+            cfg = load_config(ROOT / "config/policy/cpu.yaml", TINY, variant=variant, seed=seed)
+            out = tmp / f"{variant}_s{seed}"
+            train(cfg, data, out, progress=False)
+            checkpoints[(variant, seed)] = out / "final"
+    (tmp / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
+    suite = ROOT / "config/poses/transfer_cube_50.yaml"
+    exp = {
+        "name": "e2e", "task": "transfer_cube", "pose_suite": str(suite), "pose_indices": [0, 1],
+        "episode_length_steps": STEPS, "sim_config": str(tmp / "sim.yaml"), "record_images": "all",
+        "arms": [
+            {"name": "with_encoder", "policy": "act", "execution": "chunked", "n_action_steps": 3,
+             "checkpoints": {s: str(checkpoints[("encoder", s)]) for s in (0, 1)}},
+            {"name": "without_encoder", "policy": "act", "execution": "temporal_ensemble",
+             "checkpoints": {s: str(checkpoints[("no_encoder", s)]) for s in (0, 1)}},
+        ],
+        "compare": ["with_encoder", "without_encoder"],
+    }
+    (tmp / "exp.yaml").write_text(json.dumps(exp))
+    return tmp, exp
+
+
+def run(tmp):
+    return run_main(argparse.Namespace(config=str(tmp / "exp.yaml"), bags=str(tmp / "bags"), set=[],
+                                       attach=False, arm=None, seed=None, quiet=True, no_report=False))
+
+
+def episode_dirs(tmp):
+    return sorted(p.parent for p in (tmp / "bags" / "e2e").glob("*/seed*/pose*/episode.json"))
+
+
+def test_run_records_every_episode_and_commands_match_the_policy(experiment):
+    tmp, exp = experiment
+    assert run(tmp) == 0
+    dirs = episode_dirs(tmp)
+    assert len(dirs) == 8  # 2 arms x 2 seeds x 2 poses
+    arms = {a["name"]: a for a in exp["arms"]}
+    for d in dirs:
+        meta = json.loads((d / "episode.json").read_text())
+        assert len(meta["rewards"]) == STEPS and meta["checkpoint_sha256"]
+        arm = arms[meta["arm"]]
+        msgs = read_bag_messages(d)
+        topics = {t for t, *_ in msgs}
+        assert {"/joint_states", "/joint_command", "/reward", "/sim_state", "/camera/top/image_raw",
+                "/harness/episode"} <= topics
+        obs = {}
+        for topic, _, _, m in msgs:
+            if topic in ("/joint_states", "/camera/top/image_raw", "/joint_command"):
+                step = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 20_000_000
+                obs.setdefault(step, {})[topic] = m
+        assert sorted(obs) == list(range(STEPS + 1))
+        torch.set_num_threads(1)
+        policy = ActPolicy(arm["checkpoints"][meta["seed"]], execution=arm["execution"],
+                           n_action_steps=arm.get("n_action_steps"))
+        policy.reset()
+        for step in range(STEPS):
+            o = obs[step]
+            img = o["/camera/top/image_raw"]
+            image = np.frombuffer(bytes(img.data), np.uint8).reshape(img.height, img.width, 3)
+            expected = policy.act(np.array(o["/joint_states"].position), {"top": image})
+            np.testing.assert_array_equal(np.array(o["/joint_command"].position), expected)
+
+
+def test_run_writes_the_paired_report(experiment):
+    tmp, _ = experiment
+    folder = tmp / "bags" / "e2e"
+    results = json.loads((folder / "results.json").read_text())
+    text = json.dumps(results)
+    assert "with_encoder" in text and "without_encoder" in text
+    assert (folder / "results.md").read_text().count("|") > 10
+    assert (folder / "results.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((folder / "experiment.json").read_text())["compare"] == ["with_encoder", "without_encoder"]
+
+
+def test_bags_read_with_the_mcap_library(experiment):
+    tmp, _ = experiment
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    d = episode_dirs(tmp)[0]
+    mcap_file = next(d.glob("*.mcap"))
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        counts = {}
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/joint_states":
+                assert len(decoded.position) == 14
+    assert counts["/joint_states"] == STEPS + 1 and counts["/joint_command"] == STEPS
+
+
+def test_rerun_skips_finished_and_redoes_missing_episodes(experiment):
+    tmp, _ = experiment
+    before = {d: (d / "episode.json").read_text() for d in episode_dirs(tmp)}
+    victim = sorted(before)[3]
+    shutil.rmtree(victim)
+    (victim.parent / ".staging-999" / victim.name).mkdir(parents=True)   # an interrupted write
+    assert run(tmp) == 0
+    after = {d: (d / "episode.json").read_text() for d in episode_dirs(tmp)}
+    assert set(after) == set(before)
+    for d in before:
+        if d != victim:
+            assert after[d] == before[d]      # untouched
+    redone = json.loads(after[victim])
+    assert redone["rewards"] == json.loads(before[victim])["rewards"]   # deterministic
+    assert not list(victim.parent.glob(".staging-*"))
