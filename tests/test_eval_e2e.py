@@ -153,3 +153,25 @@ def test_rerun_skips_finished_and_redoes_missing_episodes(experiment):
     redone = json.loads(after[victim])
     assert redone["rewards"] == json.loads(before[victim])["rewards"]   # deterministic
     assert not list(victim.parent.glob(".staging-*"))
+
+
+def test_ros_rollout_equals_the_in_process_rollout(experiment):
+    """Same pose, checkpoint and execution mode: the recorded joint states through ROS equal
+    an in-process loop of the sim core and the policy core, bit for bit."""
+    from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
+    from act_sim_node.core.config import load_sim_config
+
+    tmp, exp = experiment
+    sim = make_sim("transfer_cube", load_sim_config(tmp / "sim.yaml"), STEPS)
+    for arm in exp["arms"]:
+        d = tmp / "bags" / "e2e" / arm["name"] / "seed1" / "pose1"
+        meta = json.loads((d / "episode.json").read_text())
+        torch.set_num_threads(1)
+        policy = ActPolicy(arm["checkpoints"][1], execution=arm["execution"],
+                           n_action_steps=arm.get("n_action_steps"))
+        local = rollout_in_process(sim, policy, meta["initial_pose"], STEPS)
+        recorded = {}
+        for topic, _, _, m in read_bag_messages(d, topics=["/joint_states"]):
+            recorded[(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 20_000_000] = np.array(m.position)
+        np.testing.assert_array_equal(np.stack([recorded[k] for k in range(STEPS + 1)]), local["qpos"])
+        assert local["rewards"].tolist() == meta["rewards"]
