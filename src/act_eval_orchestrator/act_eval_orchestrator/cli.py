@@ -85,7 +85,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RuntimeError) as exc:  # RuntimeError: an episode that failed
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"act-eval {args.command}: error: {message}", file=sys.stderr)
         return 2
@@ -93,7 +93,8 @@ def main(argv=None) -> int:
         print(f"act-eval {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"act-eval {args.command}: interrupted", file=sys.stderr)
+        print(f"act-eval {args.command}: interrupted; finished episodes are kept, a rerun "
+              f"completes the grid", file=sys.stderr)
         return 130
 
 

@@ -96,14 +96,14 @@ class EpisodeRecorder(Node):
         keep = self.image_mode == "all" or (self.image_mode == "every_k" and step % self.every_k == 0)
         return episode, step, keep
 
-    def missing(self, episode: int, steps: int) -> Dict[str, int]:
-        """topic -> number of steps not yet seen (observations 0..steps, commands 0..steps-1)."""
+    def missing(self, episode: int, steps: int) -> Dict[str, list]:
+        """topic -> steps not yet seen (observations 0..steps, commands 0..steps-1)."""
         out = {}
         for topic in self.subscriptions_by_topic:
             want = steps if topic.endswith("joint_command") else steps + 1
-            have = len([s for s in self.seen[episode][topic] if s <= steps])
-            if have < want:
-                out[topic] = want - have
+            lacking = sorted(set(range(want)) - self.seen[episode][topic])
+            if lacking:
+                out[topic] = lacking
         return out
 
     def finished(self, episode: int, steps: int) -> bool:

@@ -34,6 +34,15 @@ class EpisodeFailed(RuntimeError):
     """An episode that could not be completed (a node died or stopped answering)."""
 
 
+class IncompleteRecording(EpisodeFailed):
+    """The episode ran to its end but the recorder missed messages (a stalled observer
+    process can lose samples the writers no longer hold): the episode is rerun."""
+
+
+#: Attempts of one episode before the run stops with an error.
+MAX_EPISODE_ATTEMPTS = 3
+
+
 def code_revision() -> str:
     root = pathlib.Path(__file__).resolve().parent
     try:
@@ -94,8 +103,15 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
     info = controller.reset()
     episode = int(info["episode"])
     recorder.discard_before(episode)
+    done_at = None
     while not recorder.finished(episode, steps):
         rclpy.spin_once(recorder, timeout_sec=0.05)
+        final = recorder.rewards.get(episode, {}).get(steps)
+        if final and final["done"]:
+            done_at = done_at or time.monotonic()
+            if time.monotonic() - done_at > 3.0:
+                raise IncompleteRecording(f"episode {episode} finished but the recording lacks "
+                                          f"{ {t: s[:5] for t, s in recorder.missing(episode, steps).items()} }")
         for proc in processes:
             if not proc.alive():
                 raise EpisodeFailed(f"{proc.name} exited (code {proc.proc.returncode}):\n{proc.log_tail()}")
@@ -195,7 +211,16 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
                 processes.append(policy)
                 current = (e.arm, e.seed)
             pose = suite["poses"][e.pose_index]
-            data = run_episode(controller, pose, steps, processes)
+            for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
+                try:
+                    data = run_episode(controller, pose, steps, processes)
+                    break
+                except IncompleteRecording as exc:
+                    bar.write(f"{e.arm} seed {e.seed} pose {e.pose_index}: {exc}; rerunning "
+                              f"(attempt {attempt} of {MAX_EPISODE_ATTEMPTS})")
+                    if attempt == MAX_EPISODE_ATTEMPTS:
+                        raise EpisodeFailed(f"{e.arm} seed {e.seed} pose {e.pose_index}: recording "
+                                            f"incomplete {MAX_EPISODE_ATTEMPTS} times") from None
             rewards = [int(data["rewards"][k]["reward"]) for k in range(1, steps + 1)]
             score = score_episode(rewards)
             episode = {

@@ -5,9 +5,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 OBSERVATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Commands are kept too (so one sent before discovery completes is still delivered), 10 deep
-#: so that a burst is not collapsed to its last message: every command gets a verdict.
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: Commands are kept too (so one sent before discovery completes is still delivered), 100
+#: deep so that a burst is not collapsed to its last message (every command gets a verdict)
+#: and a briefly stalled observer (the recorder) can still be re-sent what it missed.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
