@@ -30,8 +30,8 @@ class EpisodeRecorder(Node):
     """
 
     def __init__(self, cameras: Sequence[str], image_mode: str = "all", every_k: int = 1,
-                 name: str = "act_eval_recorder"):
-        super().__init__(name)
+                 name: str = "act_eval_recorder", context=None):
+        super().__init__(name, context=context)
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
         self.messages: Dict[int, List[tuple]] = defaultdict(list)
         self.rewards: Dict[int, Dict[int, dict]] = defaultdict(dict)

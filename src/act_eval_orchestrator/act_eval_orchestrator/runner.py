@@ -18,6 +18,7 @@ from typing import Dict, List, Optional
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
 from std_srvs.srv import Trigger
 
 from act_sim_node.core.config import load_sim_config
@@ -58,6 +59,8 @@ class Controller:
 
     def __init__(self, recorder: EpisodeRecorder, sim_node_name: str = "act_sim"):
         self.recorder = recorder
+        self.executor = SingleThreadedExecutor(context=recorder.context)
+        self.executor.add_node(recorder)
         self.reset_client = recorder.create_client(Trigger, "reset")
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
 
@@ -65,10 +68,13 @@ class Controller:
         if not client.wait_for_service(timeout_sec=timeout_s):
             raise EpisodeFailed(f"service {client.srv_name} not available within {timeout_s} s")
         future = client.call_async(request)
-        rclpy.spin_until_future_complete(self.recorder, future, timeout_sec=timeout_s)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout_s)
         if not future.done():
             raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
         return future.result()
+
+    def spin_once(self, timeout_s: float = 0.05) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
 
     def set_pose(self, pose, timeout_s: float = 30.0) -> None:
         value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
@@ -95,7 +101,7 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
     recorder = controller.recorder
     deadline = time.monotonic() + first_step_timeout_s
     while not recorder.connected():   # the recorder must hear every publisher from step 0 on
-        rclpy.spin_once(recorder, timeout_sec=0.05)
+        controller.spin_once()
         if time.monotonic() > deadline:
             raise EpisodeFailed(f"recorder could not connect to every topic within {first_step_timeout_s} s")
     controller.set_pose(pose)
@@ -105,7 +111,7 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
     recorder.discard_before(episode)
     done_at = None
     while not recorder.finished(episode, steps):
-        rclpy.spin_once(recorder, timeout_sec=0.05)
+        controller.spin_once()
         final = recorder.rewards.get(episode, {}).get(steps)
         if final and final["done"]:
             done_at = done_at or time.monotonic()
@@ -183,13 +189,15 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     if not attach:
         env["ROS_DOMAIN_ID"] = str(claim_ros_domain_id())
     logs = bags_root / cfg.name / "logs"
-    rclpy.init(domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
+    # A context of its own: the runner can live in a process that also uses rclpy otherwise.
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
     arms = {a.name: a for a in cfg.arms}
     exp_hash, revision = experiment_hash(cfg), code_revision()
     processes: List[NodeProcess] = []
     sim = None
     try:
-        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k)
+        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context)
         controller = Controller(recorder)
         if not attach:
             sim = NodeProcess("act_sim_node", "sim", {
@@ -249,8 +257,8 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     finally:
         for proc in processes:
             proc.stop()
-        if rclpy.ok():
-            rclpy.shutdown()
+        if context.ok():
+            context.shutdown()
     return summary
 
 
