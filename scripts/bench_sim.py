@@ -43,7 +43,6 @@ def in_process(cfg: SimConfig, steps: int) -> float:
 
 
 def through_ros(cfg: SimConfig, steps: int) -> float:
-    import rclpy
     from act_sim_node.client import SimClient
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -2,9 +2,7 @@
 --attach drives nodes started separately (`ros2 run`), so a policy node can be swapped."""
 import argparse
 import json
-import os
 import subprocess
-import sys
 
 import pytest
 

@@ -8,6 +8,7 @@ Finished episodes are skipped on a rerun; unfinished ones leave no bag and are r
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import pathlib
@@ -139,12 +140,17 @@ def _policy_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
             "device": arm.device, "num_threads": 1}
 
 
+@functools.lru_cache(maxsize=None)
+def _checkpoint_sha256_of(path: str) -> str:
+    from act_policy_node.core.checkpoint import checkpoint_sha256
+
+    return checkpoint_sha256(path)
+
+
 def _checkpoint_sha256(arm, seed: int) -> Optional[str]:
     if arm.policy == "scripted":
         return None
-    from act_policy_node.core.checkpoint import checkpoint_sha256
-
-    return checkpoint_sha256(resolve_path(arm.checkpoints[seed]))
+    return _checkpoint_sha256_of(str(resolve_path(arm.checkpoints[seed])))
 
 
 def _write_experiment_record(cfg, folder: pathlib.Path) -> None:

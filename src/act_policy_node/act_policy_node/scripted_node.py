@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
