@@ -8,7 +8,6 @@ works. Any process that uses both must keep this order (docs/known_issues.md).
 Every test session also holds its own ROS_DOMAIN_ID (an flock'ed id in 1..100), so concurrent
 test runs on one machine never see each other's topics.
 """
-import fcntl
 import os
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -21,26 +20,9 @@ except ImportError:  # the sim-only tests do not need them
     pass
 
 
-_LOCK_HANDLE = None
-
-
-def _claim_domain_id() -> int:
-    global _LOCK_HANDLE
-    start = os.getpid() % 100
-    for i in range(100):
-        domain = 1 + (start + i) % 100
-        handle = open(f"/tmp/act_harness_ros_domain_{domain}.lock", "w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _LOCK_HANDLE = handle
-        return domain
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
-
-
 def pytest_configure(config):
     if "ACT_TEST_DOMAIN_ID" not in os.environ:
-        os.environ["ACT_TEST_DOMAIN_ID"] = str(_claim_domain_id())
+        from act_eval_orchestrator.launch import claim_ros_domain_id
+
+        os.environ["ACT_TEST_DOMAIN_ID"] = str(claim_ros_domain_id())
     os.environ["ROS_DOMAIN_ID"] = os.environ["ACT_TEST_DOMAIN_ID"]

@@ -9,12 +9,9 @@ threads; 1 keeps results bit-identical to the in-process policy at the same sett
 """
 from __future__ import annotations
 
-import sys
-
 import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from act_sim_node.spin import spin_node
 
 from .core.checkpoint import CheckpointError
 from .core.inference import ActPolicy
@@ -48,22 +45,8 @@ class ActPolicyNode(LockstepController):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ActPolicyNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CheckpointError, ValueError, FileNotFoundError) as exc:
-        print(f"policy: error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return spin_node(ActPolicyNode, "policy", args,
+                     config_errors=(CheckpointError, ValueError, FileNotFoundError))
 
 
 if __name__ == "__main__":

@@ -9,14 +9,11 @@ demonstrations replay, so its success rate should match the demonstrations' keep
 """
 from __future__ import annotations
 
-import sys
-
-import rclpy
-from rclpy.executors import ExternalShutdownException
 
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.demos import scripted_joint_targets
 from act_sim_node.core.sim import AlohaEESim
+from act_sim_node.spin import spin_node
 
 from .lockstep import LockstepController
 
@@ -45,22 +42,7 @@ class ScriptedPolicyNode(LockstepController):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ScriptedPolicyNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"scripted_policy: error: {exc}", file=sys.stderr, flush=True)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return spin_node(ScriptedPolicyNode, "scripted_policy", args)
 
 
 if __name__ == "__main__":

@@ -13,9 +13,7 @@ import os
 import pathlib
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
@@ -23,6 +21,7 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
 from . import convert
+from .spin import spin_node
 from .qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
 from .core.config import ConfigError, SimConfig, load_sim_config
 from .core.constants import JOINT_NAMES
@@ -159,25 +158,12 @@ class SimNode(Node):
             return
         self._publish(self.sim.step(command))
 
+    def close(self) -> None:
+        self.sim.close()
+
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, PoseError, ValueError) as exc:
-        print(f"sim: error: {exc}", flush=True)
-        return 2
-    finally:
-        if node is not None:
-            node.sim.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return spin_node(SimNode, "sim", args, config_errors=(ConfigError, PoseError, ValueError))
 
 
 if __name__ == "__main__":
