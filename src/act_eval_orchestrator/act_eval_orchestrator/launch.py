@@ -47,9 +47,27 @@ class NodeProcess:
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=env or dict(os.environ), start_new_session=True)
+        self.shm_files: set = set()
 
     def alive(self) -> bool:
         return self.proc.poll() is None
+
+    def remember_shm(self) -> None:
+        """Note the Fast DDS shared-memory files this process maps (while it is alive), so
+        they can be removed if it dies without cleaning up (kill -9 leaves them behind)."""
+        self.shm_files |= mapped_shm_files(self.proc.pid)
+
+    def kill(self) -> None:
+        """SIGKILL at once (also works on a stopped / hung process), then drop its orphaned
+        shared-memory files."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait()
+        self._log.close()
+        remove_orphaned_shm(self.shm_files)
 
     def log_tail(self, lines: int = 15) -> str:
         try:
@@ -68,6 +86,42 @@ class NodeProcess:
             except ProcessLookupError:
                 pass
         self._log.close()
+        remove_orphaned_shm(self.shm_files)
+
+
+SHM_DIR = "/dev/shm"
+
+
+def mapped_shm_files(pid: int) -> set:
+    """Fast DDS files under /dev/shm that process `pid` has mapped (empty if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            return {line.split()[-1] for line in f
+                    if f"{SHM_DIR}/fastrtps_" in line and line.split()[-1].startswith(SHM_DIR)}
+    except OSError:
+        return set()
+
+
+def remove_orphaned_shm(paths) -> list:
+    """Remove those of `paths` (and their `_el` / `sem.*_mutex` companions) that no live
+    process maps any more. Returns the removed paths."""
+    paths = set(paths)
+    if not paths:
+        return []
+    in_use = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            in_use |= mapped_shm_files(int(entry))
+    removed = []
+    for path in sorted(paths - in_use):
+        name = os.path.basename(path)
+        for victim in (path, path + "_el", os.path.join(SHM_DIR, f"sem.{name}_mutex")):
+            try:
+                os.unlink(victim)
+                removed.append(victim)
+            except FileNotFoundError:
+                pass
+    return removed
 
 
 _DOMAIN_LOCK = None

@@ -118,6 +118,11 @@ class EpisodeRecorder(Node):
                 "frame_sha256": {c: dict(v) for c, v in self.frame_sha256.pop(episode, {}).items()}}
         return data
 
+    def clear(self) -> None:
+        """Forget everything (after the nodes were restarted: episode ids start over)."""
+        for store in (self.messages, self.rewards, self.commands, self.frame_sha256, self.seen):
+            store.clear()
+
     def discard_before(self, episode: int) -> None:
         for store in (self.messages, self.rewards, self.commands, self.frame_sha256, self.seen):
             for old in [e for e in list(store) if e < episode]:

@@ -12,6 +12,7 @@ import functools
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import time
 from typing import Dict, List, Optional
@@ -43,6 +44,10 @@ class IncompleteRecording(EpisodeFailed):
 
 #: Attempts of one episode before the run stops with an error.
 MAX_EPISODE_ATTEMPTS = 3
+#: No message for this long in the middle of an episode means a node hangs (seconds).
+HANG_TIMEOUT_S = 5.0
+#: Allowance for the first step after a (re)start: checkpoint loading, first inference.
+FIRST_STEP_TIMEOUT_S = 60.0
 
 
 def code_revision() -> str:
@@ -65,14 +70,20 @@ class Controller:
         self.reset_client = recorder.create_client(Trigger, "reset")
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
 
-    def _call(self, client, request, timeout_s: float):
-        if not client.wait_for_service(timeout_sec=timeout_s):
-            raise EpisodeFailed(f"service {client.srv_name} not available within {timeout_s} s")
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout_s)
-        if not future.done():
-            raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
-        return future.result()
+    def _call(self, client, request, timeout_s: float, try_s: float = 2.0):
+        """Call a service, retrying every `try_s` seconds until `timeout_s`: right after a
+        node restart the graph may still list the dead server, and a request sent before the
+        new one is matched is lost (the calls used here may safely be repeated)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not client.wait_for_service(timeout_sec=min(try_s, max(0.0, deadline - time.monotonic()))):
+                continue
+            future = client.call_async(request)
+            self.executor.spin_until_future_complete(future, timeout_sec=try_s)
+            if future.done() and future.result() is not None:
+                return future.result()
+            client.remove_pending_request(future)
+        raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
 
     def spin_once(self, timeout_s: float = 0.05) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)
@@ -93,7 +104,8 @@ class Controller:
 
 
 def run_episode(controller: Controller, pose, steps: int, processes: List[NodeProcess],
-                first_step_timeout_s: float = 60.0, step_timeout_s: float = 10.0) -> dict:
+                first_step_timeout_s: float = FIRST_STEP_TIMEOUT_S,
+                step_timeout_s: float = HANG_TIMEOUT_S, on_connected=None) -> dict:
     """Reset the sim to `pose` and record until step `steps` is observed.
 
     Returns the recorder's data for the episode plus "episode" (its id) and "wall_time_s".
@@ -105,6 +117,11 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
         controller.spin_once()
         if time.monotonic() > deadline:
             raise EpisodeFailed(f"recorder could not connect to every topic within {first_step_timeout_s} s")
+        for proc in processes:
+            if not proc.alive():
+                raise EpisodeFailed(f"{proc.name} exited (code {proc.proc.returncode}):\n{proc.log_tail()}")
+    if on_connected is not None:
+        on_connected()
     controller.set_pose(pose)
     started = time.monotonic()
     info = controller.reset()
@@ -151,6 +168,57 @@ def _checkpoint_sha256(arm, seed: int) -> Optional[str]:
     if arm.policy == "scripted":
         return None
     return _checkpoint_sha256_of(str(resolve_path(arm.checkpoints[seed])))
+
+
+class NodeManager:
+    """The sim process and the current policy process of a run, (re)started on demand."""
+
+    def __init__(self, cfg, suite, steps: int, env: Dict[str, str], logs: pathlib.Path, first_pose):
+        self.cfg, self.steps, self.env, self.logs = cfg, steps, env, logs
+        self.first_pose = list(first_pose)
+        self.arms = {a.name: a for a in cfg.arms}
+        self.sim: Optional[NodeProcess] = None
+        self.policy: Optional[NodeProcess] = None
+        self.current = None
+        self.starts = 0
+
+    @property
+    def processes(self) -> List[NodeProcess]:
+        return [p for p in (self.sim, self.policy) if p is not None]
+
+    def use(self, arm_name: str, seed: int) -> None:
+        """Make sure the sim runs and the policy process serves (arm, seed)."""
+        if self.sim is None:
+            self.sim = NodeProcess("act_sim_node", "sim", {
+                "config": str(resolve_path(self.cfg.sim_config)), "task": self.cfg.task,
+                "episode_length_steps": self.steps, "initial_pose": self.first_pose},
+                self.logs / f"sim.{self.starts}.log", self.env)
+            self.starts += 1
+        if self.current != (arm_name, seed):
+            if self.policy is not None:
+                self.policy.stop()
+            arm = self.arms[arm_name]
+            exe = "scripted_policy" if arm.policy == "scripted" else "policy"
+            self.policy = NodeProcess("act_policy_node", exe, _policy_params(arm, seed, self.cfg.task, self.steps),
+                                      self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", self.env)
+            self.starts += 1
+            self.current = (arm_name, seed)
+
+    def remember_shm(self) -> None:
+        for proc in self.processes:
+            proc.remember_shm()
+
+    def restart(self) -> None:
+        """Kill both (a dead or hung one and its partner, whose episode state is now stale);
+        the next `use` starts fresh ones. Orphaned shared-memory files are removed."""
+        for proc in self.processes:
+            proc.kill()
+        self.sim = self.policy = self.current = None
+
+    def stop(self) -> None:
+        for proc in self.processes:
+            proc.stop()
+        self.sim = self.policy = self.current = None
 
 
 def _write_experiment_record(cfg, folder: pathlib.Path) -> None:
@@ -200,41 +268,31 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     rclpy.init(context=context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
     arms = {a.name: a for a in cfg.arms}
     exp_hash, revision = experiment_hash(cfg), code_revision()
-    processes: List[NodeProcess] = []
-    sim = None
+    nodes = NodeManager(cfg, suite, steps, env, logs, suite["poses"][todo[0].pose_index])
     try:
         recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context)
         controller = Controller(recorder)
-        if not attach:
-            sim = NodeProcess("act_sim_node", "sim", {
-                "config": str(resolve_path(cfg.sim_config)), "task": cfg.task,
-                "episode_length_steps": steps, "initial_pose": list(suite["poses"][todo[0].pose_index])},
-                logs / "sim.log", env)
-            processes.append(sim)
         bar = tqdm(total=len(todo), desc=f"{cfg.name}", unit="ep", disable=not progress)
-        current, policy = None, None
         for e in todo:
             arm = arms[e.arm]
-            if not attach and current != (e.arm, e.seed):
-                if policy is not None:
-                    policy.stop()
-                    processes.remove(policy)
-                exe = "scripted_policy" if arm.policy == "scripted" else "policy"
-                policy = NodeProcess("act_policy_node", exe, _policy_params(arm, e.seed, cfg.task, steps),
-                                     logs / f"{e.arm}_seed{e.seed}.log", env)
-                processes.append(policy)
-                current = (e.arm, e.seed)
             pose = suite["poses"][e.pose_index]
             for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
                 try:
-                    data = run_episode(controller, pose, steps, processes)
+                    if not attach:
+                        nodes.use(e.arm, e.seed)
+                    data = run_episode(controller, pose, steps, nodes.processes, on_connected=nodes.remember_shm)
                     break
-                except IncompleteRecording as exc:
-                    bar.write(f"{e.arm} seed {e.seed} pose {e.pose_index}: {exc}; rerunning "
-                              f"(attempt {attempt} of {MAX_EPISODE_ATTEMPTS})")
-                    if attempt == MAX_EPISODE_ATTEMPTS:
-                        raise EpisodeFailed(f"{e.arm} seed {e.seed} pose {e.pose_index}: recording "
-                                            f"incomplete {MAX_EPISODE_ATTEMPTS} times") from None
+                except EpisodeFailed as exc:
+                    where = f"{e.arm} seed {e.seed} pose {e.pose_index}"
+                    if attempt == MAX_EPISODE_ATTEMPTS or attach:
+                        raise EpisodeFailed(f"{where}: failed {attempt} time(s), giving up; last: "
+                                            f"{' '.join(str(exc).split())[:300]}") from None
+                    bar.write(f"{where}: {' '.join(str(exc).split())[:200]}; discarded, restarting the "
+                              f"nodes and rerunning it (attempt {attempt + 1} of {MAX_EPISODE_ATTEMPTS})")
+                    summary["restarts"] = summary.get("restarts", 0) + 1
+                    if not isinstance(exc, IncompleteRecording):
+                        nodes.restart()
+                    recorder.clear()
             rewards = [int(data["rewards"][k]["reward"]) for k in range(1, steps + 1)]
             score = score_episode(rewards)
             episode = {
@@ -261,11 +319,14 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
             bar.set_postfix(arm=e.arm, seed=e.seed, success=score["success"])
         bar.close()
     finally:
-        for proc in processes:
-            proc.stop()
+        nodes.stop()
         if context.ok():
             context.shutdown()
     return summary
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def run_main(args) -> int:
@@ -279,6 +340,8 @@ def run_main(args) -> int:
             len({(e.arm, e.seed) for e in episode_grid(cfg, suite)}) > 1:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
     started = time.time()
+    # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
+    signal.signal(signal.SIGTERM, _interrupt)
     summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arm=only_arm, only_seed=only_seed,
                              progress=not getattr(args, "quiet", False))
     print(f"{cfg.name}: recorded {summary['recorded']} episode(s), skipped {summary['skipped']} "
