@@ -238,7 +238,8 @@ def _write_experiment_record(cfg, folder: pathlib.Path) -> None:
 
 
 def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool = True,
-                   only_arm: Optional[str] = None, only_seed: Optional[int] = None) -> dict:
+                   only_arm: Optional[str] = None, only_seed: Optional[int] = None,
+                   shard: Optional[tuple] = None) -> dict:
     """Run every unfinished (arm, seed, pose) of the grid; returns counts.
 
     Without `attach`, starts `act_sim_node sim` once and `act_policy_node policy` (or
@@ -252,6 +253,8 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     steps = int(cfg.episode_length_steps or sim_cfg.episode_steps)
     grid = [e for e in episode_grid(cfg, suite)
             if (only_arm is None or e.arm == only_arm) and (only_seed is None or e.seed == only_seed)]
+    if shard is not None:   # worker i of n takes every n-th cell (in grid order)
+        grid = [e for j, e in enumerate(grid) if j % shard[1] == shard[0]]
     todo = [e for e in grid if not is_finished_episode(bags_root / episode_relpath(cfg.name, *e))]
     for folder in {(bags_root / episode_relpath(cfg.name, *e)).parent for e in todo}:
         remove_staging(folder)  # leftovers of an interrupted run never count
@@ -329,6 +332,60 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _parse_shard(text: Optional[str]):
+    if text is None:
+        return None
+    index, sep, count = text.partition("/")
+    if not sep or not index.isdigit() or not count.isdigit() or not 0 <= int(index) < int(count):
+        raise ValueError(f"--shard {text!r}: expected I/N with 0 <= I < N")
+    return int(index), int(count)
+
+
+def run_workers(args, cfg, suite, bags_root: pathlib.Path, workers: int) -> dict:
+    """`--workers N`: N `act-eval run --shard i/N` processes, each claiming a ROS domain of its
+    own and starting its own sim and policy nodes. The grid cells are disjoint, and episodes
+    are deterministic, so the bags equal those of one worker."""
+    import sys
+
+    from tqdm import tqdm
+
+    grid = episode_grid(cfg, suite)
+    _write_experiment_record(cfg, bags_root / cfg.name)
+    base = [sys.executable, "-m", "act_eval_orchestrator.cli", "run", str(args.config), "--bags", str(bags_root),
+            "--no-report", "--quiet"] + [f"--set={item}" for item in (getattr(args, "set", None) or [])]
+    logs = bags_root / cfg.name / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    finished_before = sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)
+    children = []
+    try:
+        for i in range(workers):
+            log = open(logs / f"worker{i}.log", "w")
+            children.append((subprocess.Popen(base + ["--shard", f"{i}/{workers}"], stdout=log,
+                                              stderr=subprocess.STDOUT), log))
+        done = lambda: sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)  # noqa: E731
+        with tqdm(total=len(grid), initial=done(), desc=f"{cfg.name} x{workers}", unit="ep",
+                  disable=getattr(args, "quiet", False)) as bar:
+            while any(p.poll() is None for p, _ in children):
+                time.sleep(0.5)
+                bar.update(done() - bar.n)
+        failed = [i for i, (p, _) in enumerate(children) if p.returncode != 0]
+        if failed:
+            tail = (logs / f"worker{failed[0]}.log").read_text().strip().splitlines()[-1:]
+            raise EpisodeFailed(f"worker {failed[0]} failed: {' '.join(tail)}")
+    finally:
+        for proc, log in children:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            log.close()
+    finished_after = sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)
+    return {"grid": len(grid), "skipped": finished_before, "recorded": finished_after - finished_before,
+            "bags": str(bags_root / cfg.name)}
+
+
 def run_main(args) -> int:
     """CLI entry (`act-eval run CONFIG [--attach --arm A --seed S] [--bags DIR] [--set k=v]`)."""
     cfg = load_experiment(args.config, parse_overrides(getattr(args, "set", None)))
@@ -342,8 +399,15 @@ def run_main(args) -> int:
     started = time.time()
     # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
     signal.signal(signal.SIGTERM, _interrupt)
-    summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arm=only_arm, only_seed=only_seed,
-                             progress=not getattr(args, "quiet", False))
+    workers = int(getattr(args, "workers", 1) or 1)
+    if workers > 1:
+        if attach:
+            raise ValueError("--workers starts its own nodes; it cannot be combined with --attach")
+        summary = run_workers(args, cfg, suite, bags_root, workers)
+    else:
+        summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arm=only_arm, only_seed=only_seed,
+                                 progress=not getattr(args, "quiet", False),
+                                 shard=_parse_shard(getattr(args, "shard", None)))
     print(f"{cfg.name}: recorded {summary['recorded']} episode(s), skipped {summary['skipped']} "
           f"already finished, of {summary['grid']} in {time.time() - started:.0f} s -> {summary['bags']}")
     if not getattr(args, "no_report", False):
