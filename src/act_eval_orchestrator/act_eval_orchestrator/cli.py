@@ -4,6 +4,8 @@
     act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
     act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR] [--compare ARM_A ARM_B]
+    act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
+    act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
 
 Errors (bad config, existing output, nothing to report) print one line and exit with status 2.
 """
@@ -45,6 +47,45 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_audit(args) -> int:
+    from .core.audit import audit_experiment
+
+    printed = set()
+
+    def show(problem) -> None:
+        print(f"{problem.kind:<10} {problem.bag}: {problem.message}", flush=True)
+        printed.add(id(problem))
+
+    report = audit_experiment(args.dir, repolicy=args.repolicy,
+                              progress=lambda folder, problems: [show(p) for p in problems])
+    for problem in report.problems:   # experiment-level findings: grid, duplicates, hash
+        if id(problem) not in printed:
+            show(problem)
+    s = report.summary
+    kinds = ", ".join(f"{k} {n}" for k, n in sorted(s["by_kind"].items())) or "none"
+    print(f"audit {s['experiment']}: {'PASS' if not report.problems else 'FAIL'}: {s['passed']} of "
+          f"{s['bags']} bag(s) pass, {s['missing']} of {s['grid']} grid episode(s) missing, "
+          f"{s['resimulated']} re-simulated" + (f", {s['repolicy_checked']} re-policied" if args.repolicy else "")
+          + f"; problems: {kinds}")
+    return 0 if not report.problems else 1
+
+
+def _cmd_replay(args) -> int:
+    if args.video:
+        from .core.replay import render_episode_video
+
+        result = render_episode_video(args.bag, args.video, rate=args.rate)
+        print(f"{result['path']}: {result['frames']} frames ({result['stored']} camera images from "
+              f"the bag, {result['rerendered']} re-rendered from /sim_state, "
+              f"{result['hash_mismatches']} differing from the recorded hashes)")
+        return 0 if not result["hash_mismatches"] else 1
+    from .republish import republish_bag
+
+    counts = republish_bag(args.bag, rate=args.rate)
+    print(f"{args.bag}: republished {sum(counts.values())} messages on {len(counts)} topics")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="act-eval", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -66,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--bags", default=None, help="bags root folder (default bags/)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--no-report", action="store_true", help="do not write the report at the end")
+    run.add_argument("--workers", type=int, default=1,
+                     help="run N sim/policy pairs in parallel, each in its own ROS domain")
+    run.add_argument("--shard", default=None, metavar="I/N",
+                     help="run only grid cells j with j %% N == I (used by --workers)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a top-level experiment setting (repeatable)")
     run.set_defaults(handler=_cmd_run)
@@ -78,6 +123,24 @@ def build_parser() -> argparse.ArgumentParser:
                         help="difference reported = ARM_A minus ARM_B (default: the "
                              "experiment's compare)")
     report.set_defaults(handler=_cmd_report)
+
+    audit = sub.add_parser("audit", help="verify every bag of an experiment (re-score, "
+                                         "re-simulate, provenance, completeness)")
+    audit.add_argument("dir", help="experiment folder bags/<experiment>")
+    audit.add_argument("--repolicy", action="store_true",
+                       help="also re-run each recorded policy on the recorded observations and "
+                            "check every command (act arms need record_images=all)")
+    audit.set_defaults(handler=_cmd_audit)
+
+    replay = sub.add_parser("replay", help="render an episode bag to video or republish it")
+    replay.add_argument("bag", help="episode folder bags/<experiment>/<arm>/seed<k>/pose<i>")
+    mode = replay.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--video", metavar="OUT.mp4", help="write the episode as an mp4")
+    mode.add_argument("--publish", action="store_true",
+                      help="republish the bag's topics with their recorded timing")
+    replay.add_argument("--rate", type=float, default=1.0,
+                        help="playback speed (1.0 = as recorded; the video runs at 50*rate fps)")
+    replay.set_defaults(handler=_cmd_replay)
     return parser
 
 

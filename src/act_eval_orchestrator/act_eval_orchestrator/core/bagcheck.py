@@ -1,0 +1,204 @@
+"""One episode bag read into per-step arrays, and the checks that need only the bag.
+
+`read_episode_bag` reads with rosbags (CDR deserialization only: nothing in a bag executes
+code); `check_structure` finds truncated, incomplete or doubled records and metadata that
+disagrees with the contents; `check_score` re-scores the recorded /reward messages against
+episode.json. Used by `core/audit.py`.
+"""
+from __future__ import annotations
+
+import collections
+import hashlib
+import json
+import pathlib
+import re
+from typing import Any, Dict, List, Optional, Tuple
+
+import numpy as np
+
+from .bagfile import EPISODE_TOPIC, TYPESTORE
+from .scoring import score_episode
+
+STEP_NS = 20_000_000  # one control step (0.02 s) in ns: the stamp of step k is k * STEP_NS
+OBS_TOPICS = {"/joint_states": "sensor_msgs/msg/JointState", "/reward": "std_msgs/msg/Int32MultiArray",
+              "/sim_state": "std_msgs/msg/Float64MultiArray"}
+COMMAND_TOPIC = "/joint_command"
+
+
+class BagReadError(ValueError):
+    """A bag that rosbags cannot open or deserialize (truncated, corrupt)."""
+
+
+def sha256_hex(data) -> str:
+    return hashlib.sha256(bytes(data)).hexdigest()
+
+
+def _step_of(stamp) -> Optional[int]:
+    step, rest = divmod(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), STEP_NS)
+    return int(step) if rest == 0 and step >= 0 else None
+
+
+def _episode_of(frame_id: str) -> Optional[int]:
+    m = re.fullmatch(r"episode_(\d+)", frame_id)
+    return int(m.group(1)) if m else None
+
+
+def read_episode_bag(bag_dir, keep_images: bool = False) -> Dict[str, Any]:
+    """Read one episode bag with rosbags into per-step arrays.
+
+    Returns: counts {topic: n}, types {topic: msgtype}, steps {topic: [step, ...] as read,
+    repeats kept}, episodes {id seen}, joint_states {k: (3, 14) float64 position rad /
+    velocity rad/s / effort}, commands {k: (14,) float64}, rewards {k: (reward, max, done)},
+    sim_state {k: (n,) float64}, frame_sha256 {cam: {k: hex}}, images {cam: {k: (H, W, 3)
+    uint8}} (only with keep_images), harness [str], bad [messages that did not parse].
+    Raises BagReadError when the storage cannot be read or a message not deserialized.
+    """
+    from rosbags.rosbag2 import Reader
+
+    rec: Dict[str, Any] = {"counts": collections.Counter(), "types": {}, "episodes": set(),
+                           "steps": collections.defaultdict(list), "joint_states": {},
+                           "commands": {}, "rewards": {}, "sim_state": {}, "harness": [], "bad": [],
+                           "frame_sha256": collections.defaultdict(dict),
+                           "images": collections.defaultdict(dict)}
+    try:
+        with Reader(pathlib.Path(bag_dir)) as reader:
+            for conn, _, raw in reader.messages():
+                topic = conn.topic
+                rec["counts"][topic] += 1
+                rec["types"][topic] = conn.msgtype
+                _take(rec, topic, TYPESTORE.deserialize_cdr(raw, conn.msgtype), keep_images)
+    except Exception as exc:  # rosbags raises many types for bad bytes; none is fatal here
+        raise BagReadError(f"unreadable bag ({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    return rec
+
+
+def _take(rec, topic: str, msg, keep_images: bool) -> None:
+    if topic == EPISODE_TOPIC:
+        rec["harness"].append(msg.data)
+        return
+    if topic in ("/reward", "/sim_state"):
+        data = np.asarray(msg.data)
+        if data.size < 2 or (topic == "/reward" and data.size != 5):
+            rec["bad"].append(f"{topic}: {data.size} values")
+            return
+        episode, step = int(data[0]), int(data[1])
+    elif hasattr(msg, "header"):
+        episode, step = _episode_of(msg.header.frame_id), _step_of(msg.header.stamp)
+        if episode is None or step is None:
+            rec["bad"].append(f"{topic}: frame_id {msg.header.frame_id!r} / stamp not a step")
+            return
+    else:
+        rec["bad"].append(f"{topic}: unexpected topic")
+        return
+    rec["episodes"].add(episode)
+    rec["steps"][topic].append(step)
+    if topic == "/reward":
+        rec["rewards"][step] = tuple(int(v) for v in msg.data[2:])
+    elif topic == "/sim_state":
+        rec["sim_state"][step] = np.asarray(msg.data[2:], np.float64)
+    elif topic == "/joint_states":
+        rec["joint_states"][step] = np.stack([np.asarray(a, np.float64) for a in
+                                              (msg.position, msg.velocity, msg.effort)])
+    elif topic == COMMAND_TOPIC:
+        rec["commands"][step] = np.asarray(msg.position, np.float64)
+    elif topic.startswith("/camera/") and topic.endswith("/image_raw"):
+        cam = topic.split("/")[2]
+        rec["frame_sha256"][cam][step] = sha256_hex(msg.data)
+        if keep_images:
+            rec["images"][cam][step] = np.frombuffer(bytes(msg.data), np.uint8).reshape(
+                msg.height, msg.step)[:, :msg.width * 3].reshape(msg.height, msg.width, 3)
+
+
+def _steps_problem(topic: str, seen: List[int], want: List[int]) -> List[Tuple[str, str]]:
+    out = []
+    repeated = sorted(s for s, n in collections.Counter(seen).items() if n > 1)
+    if repeated:
+        out.append(("duplicate", f"{topic}: step(s) {_short(repeated)} recorded more than once"))
+    lacking = sorted(set(want) - set(seen))
+    if lacking:
+        out.append(("incomplete", f"{topic}: missing step(s) {_short(lacking)} of {len(want)}"))
+    extra = sorted(set(seen) - set(want))
+    if extra:
+        out.append(("incomplete", f"{topic}: unexpected step(s) {_short(extra)}"))
+    return out
+
+
+def _short(values: List[int]) -> str:
+    return ", ".join(map(str, values[:5])) + (f" ... ({len(values)} in all)" if len(values) > 5 else "")
+
+
+def check_structure(rec, episode: Dict[str, Any], metadata: Dict[str, Any]) -> List[Tuple[str, str]]:
+    """(kind, message) for everything wrong with the bag's contents as a record of `episode`."""
+    out: List[Tuple[str, str]] = [("corrupt", f"message {b}") for b in rec["bad"][:3]]
+    info = (metadata or {}).get("rosbag2_bagfile_information") or {}
+    declared = {t["topic_metadata"]["name"]: int(t["message_count"])
+                for t in info.get("topics_with_message_count") or []}
+    if declared != dict(rec["counts"]):
+        diff = {t: (declared.get(t), rec["counts"].get(t)) for t in set(declared) | set(rec["counts"])
+                if declared.get(t) != rec["counts"].get(t)}
+        fewer = any((rec["counts"].get(t) or 0) < (n or 0) for t, n in declared.items())
+        out.append(("incomplete" if fewer else "metadata", f"metadata.yaml message counts differ from the .mcap "
+                                  f"(topic: (declared, read)) {diff}"))
+    steps = int(episode["episode_length_steps"])
+    cams = list(episode["sim_config"].get("cameras") or [])
+    want_obs = list(range(steps + 1))
+    for topic, msgtype in {**OBS_TOPICS, COMMAND_TOPIC: "sensor_msgs/msg/JointState"}.items():
+        if topic in rec["types"] and rec["types"][topic] != msgtype:
+            out.append(("metadata", f"{topic} has type {rec['types'][topic]}, expected {msgtype}"))
+        out += _steps_problem(topic, rec["steps"].get(topic, []),
+                              want_obs[:-1] if topic == COMMAND_TOPIC else want_obs)
+    mode, every_k = episode["record_images"], max(1, int(episode["record_every_k"] or 1))
+    want_img = {"all": want_obs, "every_k": [k for k in want_obs if k % every_k == 0]}.get(mode, [])
+    for cam in cams:
+        out += _steps_problem(f"/camera/{cam}/image_raw", rec["steps"].get(f"/camera/{cam}/image_raw", []), want_img)
+        hashes = (episode["frame_sha256"] or {}).get(cam) or []
+        if len(hashes) != steps + 1 or any(h is None for h in hashes):
+            out.append(("incomplete", f"episode.json frame_sha256[{cam}] lacks frames "
+                                      f"({sum(h is not None for h in hashes)} of {steps + 1})"))
+    if len(rec["episodes"]) > 1:
+        out.append(("duplicate", f"two or more episodes inside one bag (ids {sorted(rec['episodes'])})"))
+    elif rec["episodes"] and rec["episodes"] != {episode["sim_episode_id"]}:
+        out.append(("metadata", f"bag holds episode id {min(rec['episodes'])}, episode.json says "
+                                f"{episode['sim_episode_id']}"))
+    if len(rec["harness"]) != 1:
+        out.append(("duplicate" if rec["harness"] else "incomplete",
+                    f"{len(rec['harness'])} {EPISODE_TOPIC} messages, expected 1"))
+    else:
+        try:
+            inside = json.loads(rec["harness"][0])
+        except json.JSONDecodeError:
+            inside = None
+        if inside != episode:
+            keys = sorted(k for k in set(inside or {}) | set(episode)
+                          if (inside or {}).get(k) != episode.get(k)) if isinstance(inside, dict) else ["all"]
+            out.append(("metadata", f"episode.json differs from the bag's {EPISODE_TOPIC} in {', '.join(keys)}"))
+    return out
+
+
+def check_score(rec, episode: Dict[str, Any]) -> List[str]:
+    """Messages for a recorded result that the recorded /reward messages do not give."""
+    steps = int(episode["episode_length_steps"])
+    recorded = [rec["rewards"].get(k, (None,))[0] for k in range(1, steps + 1)]
+    out = []
+    if recorded != list(episode["rewards"]):
+        first = next((k for k, (a, b) in enumerate(zip(recorded, episode["rewards"]), 1) if a != b),
+                     min(len(recorded), len(episode["rewards"])) + 1)
+        out.append(f"/reward differs from episode.json rewards, first at step {first} "
+                   f"(bag {recorded[first - 1] if first <= len(recorded) else None}, "
+                   f"episode.json {episode['rewards'][first - 1] if first <= len(episode['rewards']) else None})")
+    running = 0
+    for k in range(steps + 1):
+        reward, max_reward, done = rec["rewards"].get(k, (0, 0, int(k == steps)))
+        running = max(running, reward) if k > 0 else 0
+        if max_reward != running or done != int(k == steps):
+            out.append(f"/reward step {k}: max_reward {max_reward} / done {done} inconsistent "
+                       f"with the rewards (expected {running} / {int(k == steps)})")
+            break
+    try:
+        score = score_episode([r if r is not None else -1 for r in recorded])
+    except ValueError as exc:
+        return out + [f"/reward cannot be scored: {exc}"]
+    for key in ("max_reward", "success", "stages_reached"):
+        if score[key] != episode[key]:
+            out.append(f"re-scored {key} = {score[key]}, episode.json says {episode[key]}")
+    return out

@@ -1,0 +1,150 @@
+"""`act-eval replay BAG --video out.mp4`: an episode bag rendered to a video (no rclpy).
+
+Each control step k = 0..T becomes one frame: the cameras side by side, from the bag where
+the image was stored, otherwise re-rendered from the recorded `/sim_state` (MuJoCo's
+mjSTATE_INTEGRATION state set on the sim core's model with `mj_setState`, then `mj_forward`,
+then the same renderer as the sim node), upscaled to at least 240 px high, under a text bar
+with arm, seed, pose, step and reward stage. Re-rendered frames are checked against the
+frame hashes in episode.json (rendering is deterministic, so they match).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any, Callable, Dict, Optional
+
+import numpy as np
+
+from .bagcheck import BagReadError, read_episode_bag, sha256_hex
+from .bagfile import EPISODE_FILE
+
+MIN_HEIGHT_PX = 240   # frames are upscaled (nearest, integer factor) to at least this height
+BAR_HEIGHT_PX = 16    # text bar above the images
+BLOCK_PX = 16         # video sides are padded to multiples of this (H.264 macroblocks)
+
+
+def load_episode(bag_dir) -> Dict[str, Any]:
+    """episode.json of a bag folder; ValueError (one line) if missing or malformed."""
+    path = pathlib.Path(bag_dir) / EPISODE_FILE
+    if not path.is_file():
+        raise ValueError(f"{bag_dir}: not an episode bag (no {EPISODE_FILE})")
+    try:
+        episode = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise ValueError(f"{path}: not valid JSON") from None
+    if not isinstance(episode, dict) or "sim_config" not in episode or "episode_length_steps" not in episode:
+        raise ValueError(f"{path}: not an episode record (no sim_config / episode_length_steps)")
+    return episode
+
+
+class StateRenderer:
+    """Renders cameras for a recorded MuJoCo integration state.
+
+    Args:
+        sim_config: the episode's SimConfig dict; cameras [] falls back to ["top"].
+    """
+
+    def __init__(self, sim_config: Dict[str, Any]):
+        from act_sim_node.core.config import SimConfig
+        from act_sim_node.core.sim import AlohaSim
+
+        cfg = SimConfig(**sim_config)
+        if not cfg.cameras:
+            cfg = dataclasses.replace(cfg, cameras=["top"])
+        self.cameras = list(cfg.cameras)
+        self.sim = AlohaSim(cfg)
+
+    def render(self, state: np.ndarray) -> Dict[str, np.ndarray]:
+        """{camera: (H, W, 3) uint8} of the (n,) float64 mjSTATE_INTEGRATION `state`."""
+        import mujoco
+
+        from act_sim_node.core.sim import FULL_STATE_SPEC
+
+        model, data = self.sim.model, self.sim.data
+        if state.size != mujoco.mj_stateSize(model, FULL_STATE_SPEC):
+            raise ValueError(f"recorded sim_state has {state.size} values, the model needs "
+                             f"{mujoco.mj_stateSize(model, FULL_STATE_SPEC)}")
+        mujoco.mj_setState(model, data, np.ascontiguousarray(state, np.float64), FULL_STATE_SPEC)
+        mujoco.mj_forward(model, data)
+        return self.sim.render()
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def compose_frame(images, caption: str) -> np.ndarray:
+    """Cameras side by side ((H, W, 3) uint8 each, same H), upscaled, under a caption bar;
+    padded to multiples of BLOCK_PX. Returns (H', W', 3) uint8."""
+    from PIL import Image, ImageDraw
+
+    tiled = np.concatenate(list(images), axis=1)
+    scale = max(1, -(-MIN_HEIGHT_PX // tiled.shape[0]))
+    tiled = tiled.repeat(scale, axis=0).repeat(scale, axis=1)
+    height = -(-(tiled.shape[0] + BAR_HEIGHT_PX) // BLOCK_PX) * BLOCK_PX
+    width = -(-max(tiled.shape[1], 8 * len(caption)) // BLOCK_PX) * BLOCK_PX
+    frame = np.zeros((height, width, 3), np.uint8)
+    frame[BAR_HEIGHT_PX:BAR_HEIGHT_PX + tiled.shape[0], :tiled.shape[1]] = tiled
+    canvas = Image.fromarray(frame)
+    ImageDraw.Draw(canvas).text((3, 2), caption, fill=(255, 255, 255))
+    return np.asarray(canvas)
+
+
+def render_episode_video(bag_dir, out_path, rate: float = 1.0,
+                         progress: Optional[Callable[[int, int], None]] = None) -> Dict[str, Any]:
+    """Write the episode in `bag_dir` as an mp4 at 50 * `rate` frames per second.
+
+    Returns {"frames", "stored", "rerendered", "hash_mismatches", "path"}: frames taken from
+    the bag, re-rendered from /sim_state, and re-rendered frames whose sha256 differs from
+    episode.json. Raises ValueError for a bag that is not a readable episode.
+    """
+    import imageio.v2 as imageio
+
+    if not rate > 0:
+        raise ValueError(f"--rate must be > 0, got {rate}")
+    episode = load_episode(bag_dir)
+    try:
+        rec = read_episode_bag(bag_dir, keep_images=True)
+    except BagReadError as exc:
+        raise ValueError(f"{bag_dir}: {exc}") from None
+    steps = int(episode["episode_length_steps"])
+    sim_config = dict(episode["sim_config"], episode_length_steps=steps)
+    arm = f"{episode.get('arm')} seed {episode.get('seed')} pose {episode.get('pose_index')}"
+    renderer = None
+    counts = {"frames": 0, "stored": 0, "rerendered": 0, "hash_mismatches": 0}
+    out_path = pathlib.Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    writer = imageio.get_writer(out_path, fps=50.0 * rate, codec="libx264", macro_block_size=1,
+                                ffmpeg_log_level="error")
+    try:
+        for k in range(steps + 1):
+            cams = list(sim_config.get("cameras") or []) or ["top"]
+            stored = {c: rec["images"].get(c, {}).get(k) for c in cams}
+            if any(v is None for v in stored.values()):
+                if k not in rec["sim_state"]:
+                    raise ValueError(f"{bag_dir}: step {k} has neither stored images nor a sim_state")
+                if renderer is None:
+                    renderer = StateRenderer(sim_config)
+                rendered = renderer.render(rec["sim_state"][k])
+                for c in cams:
+                    if stored[c] is None:
+                        stored[c] = rendered[c]
+                        counts["rerendered"] += 1
+                        want = (episode.get("frame_sha256") or {}).get(c) or []
+                        if k < len(want) and want[k] and want[k] != sha256_hex(rendered[c].tobytes()):
+                            counts["hash_mismatches"] += 1
+                    else:
+                        counts["stored"] += 1
+            else:
+                counts["stored"] += len(cams)
+            reward, max_reward, _ = rec["rewards"].get(k, (0, 0, 0))
+            caption = f"{arm}  step {k}/{steps}  reward {reward} (max {max_reward})"
+            writer.append_data(compose_frame([stored[c] for c in cams], caption))
+            counts["frames"] += 1
+            if progress:
+                progress(k, steps)
+    finally:
+        writer.close()
+        if renderer is not None:
+            renderer.close()
+    return dict(counts, path=str(out_path))
