@@ -263,6 +263,9 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
         return summary
     _write_experiment_record(cfg, bags_root / cfg.name)
     env = dict(os.environ)
+    # Discovery stays on this host unless the user widened it on purpose (docs/interfaces.md).
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if not attach:
         env["ROS_DOMAIN_ID"] = str(claim_ros_domain_id())
     logs = bags_root / cfg.name / "logs"

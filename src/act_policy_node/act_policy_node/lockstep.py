@@ -16,9 +16,12 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
 from act_sim_node import convert
+from act_sim_node.core.constants import N_JOINTS
 from act_sim_node.qos import COMMAND_QOS, OBSERVATION_QOS
 
 Key = Tuple[int, int]
+#: Images larger than this on either side are refused (a guard against hostile publishers).
+MAX_IMAGE_SIDE_PX = 4096
 
 
 class LockstepController(Node):
@@ -67,16 +70,27 @@ class LockstepController(Node):
             return None  # malformed, or already answered / older
         return self._pending.setdefault(key, {"images": {}})
 
+    def _drop(self, what: str, why: str) -> None:
+        self.get_logger().error(f"ignored malformed {what}: {why}")
+
     def _on_joint_states(self, msg: JointState) -> None:
         slot = self._slot(self._key(msg))
         if slot is not None:
-            slot["qpos"] = np.array(msg.position, dtype=np.float64)
+            qpos = np.array(msg.position, dtype=np.float64)
+            if qpos.shape != (N_JOINTS,) or not np.all(np.isfinite(qpos)):
+                return self._drop("joint_states", f"{qpos.size} positions, want {N_JOINTS} finite")
+            slot["qpos"] = qpos
             self._try_answer(self._key(msg))
 
     def _on_image(self, camera: str, msg: Image) -> None:
         slot = self._slot(self._key(msg))
         if slot is not None:
-            slot["images"][camera] = convert.image_to_array(msg)
+            if not (0 < msg.height <= MAX_IMAGE_SIDE_PX and 0 < msg.width <= MAX_IMAGE_SIDE_PX):
+                return self._drop(f"{camera} image", f"size {msg.height}x{msg.width}")
+            try:
+                slot["images"][camera] = convert.image_to_array(msg)
+            except ValueError as exc:  # wrong encoding, or data length not height*step
+                return self._drop(f"{camera} image", str(exc))
             self._try_answer(self._key(msg))
 
     def _on_reward(self, msg: Int32MultiArray) -> None:

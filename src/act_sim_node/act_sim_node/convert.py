@@ -74,6 +74,9 @@ def image_to_array(msg: Image) -> np.ndarray:
     """sensor_msgs/Image rgb8 -> (H, W, 3) uint8 (a copy)."""
     if msg.encoding != "rgb8":
         raise ValueError(f"expected rgb8 image, got {msg.encoding!r}")
+    if msg.step < 3 * msg.width or len(msg.data) != msg.height * msg.step:
+        raise ValueError(f"image data of {len(msg.data)} bytes does not match {msg.height} rows "
+                         f"of step {msg.step} for width {msg.width}")
     buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
     return buf.reshape(msg.height, msg.step)[:, : msg.width * 3].reshape(msg.height, msg.width, 3).copy()
 

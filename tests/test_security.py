@@ -1,0 +1,73 @@
+"""Hostile inputs: nothing loaded from a checkpoint, config or message executes code, and
+malformed or oversized messages are refused without taking a node down."""
+import json
+import pickle
+import subprocess
+import time
+
+import numpy as np
+from sensor_msgs.msg import Image
+
+from act_sim_node import convert
+from act_sim_node.client import SimClient
+from act_sim_node.qos import OBSERVATION_QOS
+from nodeproc import ROOT, wait_for
+from tiny_policy import train_tiny
+
+
+class Payload:
+    """Unpickling this would create the marker file."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_pickle_disguised_as_a_checkpoint_is_refused_without_running(tmp_path):
+    marker = tmp_path / "pwned"
+    stem = tmp_path / "evil"
+    stem.with_suffix(".safetensors").write_bytes(pickle.dumps(Payload(str(marker))))
+    stem.with_suffix(".json").write_text(json.dumps({"format": "act-checkpoint/1", "variant": "encoder"}))
+    out = subprocess.run(["act-policy", "info", str(stem)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    node = subprocess.run(["ros2", "run", "act_policy_node", "policy", "--ros-args", "-p", f"checkpoint:={stem}"],
+                          capture_output=True, text=True, timeout=120)
+    assert node.returncode == 2 and "error" in node.stderr, node.stderr
+    assert not marker.exists()
+
+
+def test_yaml_tags_in_an_experiment_are_refused(tmp_path):
+    marker = tmp_path / "pwned"
+    path = tmp_path / "exp.yaml"
+    path.write_text(f"name: !!python/object/apply:os.system ['touch {marker}']\ntask: transfer_cube\n")
+    out = subprocess.run(["act-eval", "run", str(path), "--bags", str(tmp_path / "bags")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and not marker.exists() and not (tmp_path / "bags").exists()
+
+
+def test_oversized_and_malformed_messages_do_not_take_nodes_down(tmp_path, start_node, ros_context):
+    stem = train_tiny(tmp_path)
+    sim = start_node("act_sim_node", "sim", {"config": str(ROOT / "config/sim_cpu.yaml"),
+                                            "image_height_px": 24, "image_width_px": 32, "episode_length_steps": 60})
+    client = SimClient(name="hostile_client")
+    try:
+        first = client.wait_obs(0, 0, timeout=30)
+        assert first is not None
+        client.send(0, 0, np.zeros(1_000_000))               # oversized command: refused
+        assert wait_for(lambda: "needs 14 values" in sim.log(), 10, client.spin), sim.log()
+        assert client.wait_obs(0, 1, timeout=1) is None      # ... and not applied
+        # A hostile image on the policy's camera topic, then the real lockstep.
+        policy = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked"})
+        pub = client.node.create_publisher(Image, "camera/top/image_raw", OBSERVATION_QOS)
+        bad = convert.image_msg(0, 50, np.zeros((24, 32, 3), np.uint8))   # a step still to come
+        bad.height = 100_000                                   # data no longer matches the size
+        time.sleep(2.0)
+        pub.publish(bad)
+        # The policy still answers the sim's real observations: the episode completes.
+        assert client.wait_obs(0, 60, timeout=60) is not None, policy.log()
+        assert policy.proc.poll() is None
+        assert "ignored malformed top image" in policy.log(), policy.log()
+    finally:
+        client.close()
