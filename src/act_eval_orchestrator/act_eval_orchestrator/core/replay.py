@@ -73,16 +73,17 @@ class StateRenderer:
         self.sim.close()
 
 
-def compose_frame(images, caption: str) -> np.ndarray:
-    """Cameras side by side ((H, W, 3) uint8 each, same H), upscaled, under a caption bar;
-    padded to multiples of BLOCK_PX. Returns (H', W', 3) uint8."""
+def compose_frame(images, caption: str, caption_chars: int = 0) -> np.ndarray:
+    """Cameras side by side ((H, W, 3) uint8 each, same H), upscaled, under a caption bar at
+    least `caption_chars` characters wide (so every frame of a video has one size); padded to
+    multiples of BLOCK_PX. Returns (H', W', 3) uint8."""
     from PIL import Image, ImageDraw
 
     tiled = np.concatenate(list(images), axis=1)
     scale = max(1, -(-MIN_HEIGHT_PX // tiled.shape[0]))
     tiled = tiled.repeat(scale, axis=0).repeat(scale, axis=1)
     height = -(-(tiled.shape[0] + BAR_HEIGHT_PX) // BLOCK_PX) * BLOCK_PX
-    width = -(-max(tiled.shape[1], 8 * len(caption)) // BLOCK_PX) * BLOCK_PX
+    width = -(-max(tiled.shape[1], 7 * max(len(caption), caption_chars)) // BLOCK_PX) * BLOCK_PX
     frame = np.zeros((height, width, 3), np.uint8)
     frame[BAR_HEIGHT_PX:BAR_HEIGHT_PX + tiled.shape[0], :tiled.shape[1]] = tiled
     canvas = Image.fromarray(frame)
@@ -110,6 +111,7 @@ def render_episode_video(bag_dir, out_path, rate: float = 1.0,
     steps = int(episode["episode_length_steps"])
     sim_config = dict(episode["sim_config"], episode_length_steps=steps)
     arm = f"{episode.get('arm')} seed {episode.get('seed')} pose {episode.get('pose_index')}"
+    caption_chars = len(f"{arm}  step {steps}/{steps}  reward 4 (max 4)")
     renderer = None
     counts = {"frames": 0, "stored": 0, "rerendered": 0, "hash_mismatches": 0}
     out_path = pathlib.Path(out_path)
@@ -139,7 +141,7 @@ def render_episode_video(bag_dir, out_path, rate: float = 1.0,
                 counts["stored"] += len(cams)
             reward, max_reward, _ = rec["rewards"].get(k, (0, 0, 0))
             caption = f"{arm}  step {k}/{steps}  reward {reward} (max {max_reward})"
-            writer.append_data(compose_frame([stored[c] for c in cams], caption))
+            writer.append_data(compose_frame([stored[c] for c in cams], caption, caption_chars))
             counts["frames"] += 1
             if progress:
                 progress(k, steps)
