@@ -41,7 +41,7 @@ from .pose_suite import SuiteError, load_pose_suite
 #: Problem kinds, roughly in the order the checks run.
 KINDS = ("corrupt", "incomplete", "duplicate", "missing", "metadata", "score", "provenance",
          "resim", "repolicy")
-EPISODE_KEYS = ("arm", "seed", "pose_index", "initial_pose", "episode_length_steps", "rewards",
+EPISODE_KEYS = ("task", "arm", "seed", "pose_index", "initial_pose", "episode_length_steps", "rewards",
                 "max_reward", "success", "stages_reached", "sim_config", "frame_sha256", "policy",
                 "record_images", "record_every_k", "pose_suite", "pose_suite_hash",
                 "code_revision", "checkpoint", "checkpoint_sha256", "execution",
@@ -65,8 +65,8 @@ class Auditor:
     """Checks bags of one experiment; caches suites, checkpoint hashes, sims and policies."""
 
     def __init__(self, exp_dir: pathlib.Path, record: Dict[str, Any], cfg: ExperimentConfig,
-                 suite: Optional[Dict[str, Any]], repolicy: bool = False, root=None):
-        self.exp_dir, self.record, self.cfg, self.suite = exp_dir, record, cfg, suite
+                 repolicy: bool = False, root=None):
+        self.exp_dir, self.record, self.cfg = exp_dir, record, cfg
         self.repolicy, self.root = repolicy, root
         self._suites: Dict[str, Any] = {}
         self._hashes: Dict[str, str] = {}
@@ -343,14 +343,13 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
     if experiment_hash(cfg) != record.get("experiment_hash"):
         problems.append(Problem(".", "provenance", "experiment.json's hash does not match its config"))
     try:
-        suite = load_experiment_suite(cfg, root)
-        grid = set(episode_grid(cfg, suite))
+        grid = set(episode_grid(cfg, load_experiment_suite(cfg, root)))
     except ExperimentError as exc:
         problems.append(Problem(".", "provenance", f"grid not checkable: {exc}"))
-        suite, grid = None, set()
+        grid = set()
     if repolicy or any(arm.policy == "act" for arm in cfg.arms):
         import torch  # noqa: F401  (checkpoints need the policy core: torch before MuJoCo)
-    auditor = Auditor(exp_dir, record, cfg, suite, repolicy=repolicy, root=root)
+    auditor = Auditor(exp_dir, record, cfg, repolicy=repolicy, root=root)
     claims: Dict[tuple, List[str]] = collections.defaultdict(list)
     failed = set()
     folders = episode_folders(exp_dir)
