@@ -76,7 +76,8 @@ def test_node_faults_are_detected_and_the_episode_rerun(tmp_path, reference, fau
     wait_for_episodes(bags, 1, run)
     time.sleep(0.5)   # well inside the second episode (~2-3 s long)
     victim = child(run, "act_sim_node/sim" if fault == "kill_sim" else "scripted_policy")
-    t0 = time.time()
+    from act_eval_orchestrator.launch import mapped_shm_files
+    victim_shm = {p for p in mapped_shm_files(victim.pid) if "fastrtps_port" not in p}
     if fault == "hang_policy":
         victim.send_signal(signal.SIGSTOP)
     else:
@@ -87,6 +88,8 @@ def test_node_faults_are_detected_and_the_episode_rerun(tmp_path, reference, fau
     ref_episodes, ref_results = reference
     assert outcome(bags) == ref_episodes                 # same episodes, same rewards
     assert not list((bags / "faults").rglob(".staging-*"))
+    # The dead node's own Fast DDS segments were removed (kill -9 leaves them behind).
+    assert victim_shm and not [p for p in victim_shm if os.path.exists(p)]
     # All node processes of the run are gone.
     assert not psutil.pid_exists(victim.pid) or victim.status() == psutil.STATUS_ZOMBIE
 
@@ -116,3 +119,23 @@ def test_interrupted_orchestrator_leaves_complete_bags_and_a_rerun_finishes(tmp_
     results = json.loads((bags / "faults/results.json").read_text())
     drop = ("generated", "provenance", "created", "wall_time_s")
     assert {k: v for k, v in results.items() if k not in drop} == {k: v for k, v in ref_results.items() if k not in drop}
+
+
+def test_an_episode_that_keeps_failing_stops_the_run_with_a_clear_error(tmp_path):
+    """A checkpoint that the policy node cannot load: each attempt's node dies; after 3
+    attempts the run stops (exit 2, one line naming the episode) instead of looping."""
+    from tiny_policy import train_tiny
+
+    stem = train_tiny(tmp_path)
+    weights = stem.with_name(stem.name + ".safetensors")
+    weights.write_bytes(weights.read_bytes()[:100])           # truncated weights
+    exp = json.loads(write_experiment(tmp_path).read_text())
+    exp["arms"] = [{"name": "broken", "policy": "act", "execution": "chunked", "checkpoints": {0: str(stem)}}]
+    path = tmp_path / "broken.yaml"
+    path.write_text(json.dumps(exp))
+    out = subprocess.run(["act-eval", "run", str(path), "--bags", str(tmp_path / "bags"), "--quiet"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2, out.stdout + out.stderr
+    last = out.stderr.strip().splitlines()[-1]
+    assert "broken seed 0 pose 0: failed 3 time(s)" in last, out.stderr
+    assert not list((tmp_path / "bags" / "faults").glob("broken/seed0/pose*"))

@@ -1,0 +1,55 @@
+"""A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
+pose, checkpoint, execution mode), for 10 poses of each task."""
+import argparse
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from act_eval_orchestrator.core.bagfile import read_bag_messages
+from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
+from act_eval_orchestrator.runner import run_main
+from act_policy_node.core.inference import ActPolicy
+from act_sim_node.core.config import load_sim_config
+from nodeproc import ROOT
+from tiny_policy import H, W, train_tiny
+
+STEPS = 15
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    return train_tiny(tmp_path_factory.mktemp("det"))
+
+
+@pytest.mark.parametrize("task, execution", [("transfer_cube", "temporal_ensemble"), ("insertion", "chunked")])
+def test_ten_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution):
+    (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
+    exp = {"name": f"det_{task}", "task": task, "pose_suite": str(ROOT / f"config/poses/{task}_50.yaml"),
+           "pose_indices": list(range(10)), "episode_length_steps": STEPS,
+           "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none",
+           "arms": [{"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)}}]}
+    (tmp_path / "exp.yaml").write_text(json.dumps(exp))
+    assert run_main(argparse.Namespace(config=str(tmp_path / "exp.yaml"), bags=str(tmp_path / "bags"), set=[],
+                                       attach=False, arm=None, seed=None, quiet=True, no_report=True)) == 0
+    torch.set_num_threads(1)
+    policy = ActPolicy(checkpoint, execution=execution)
+    sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
+    folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
+    assert len(folders) == 10
+    for folder in folders:
+        meta = json.loads((folder / "episode.json").read_text())
+        local = rollout_in_process(sim, policy, meta["initial_pose"], STEPS)
+        by_topic = {"/joint_states": {}, "/joint_command": {}, "/sim_state": {}}
+        for topic, _, _, m in read_bag_messages(folder, topics=list(by_topic)):
+            if topic == "/sim_state":
+                by_topic[topic][int(m.data[1])] = np.array(m.data[2:])
+            else:
+                step = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 20_000_000
+                by_topic[topic][step] = np.array(m.position)
+        np.testing.assert_array_equal(np.stack([by_topic["/joint_states"][k] for k in range(STEPS + 1)]), local["qpos"])
+        np.testing.assert_array_equal(np.stack([by_topic["/joint_command"][k] for k in range(STEPS)]), local["commands"])
+        assert meta["rewards"] == local["rewards"].tolist()
+        # and the full simulator state at the end
+        np.testing.assert_array_equal(by_topic["/sim_state"][STEPS], sim.full_state())
