@@ -181,6 +181,9 @@ class NodeManager:
         self.policy: Optional[NodeProcess] = None
         self.current = None
         self.starts = 0
+        #: True until a node started last has served one whole episode: its first step may
+        #: include checkpoint loading, so it gets FIRST_STEP_TIMEOUT_S instead of HANG_TIMEOUT_S.
+        self.fresh = True
 
     @property
     def processes(self) -> List[NodeProcess]:
@@ -194,6 +197,7 @@ class NodeManager:
                 "episode_length_steps": self.steps, "initial_pose": self.first_pose},
                 self.logs / f"sim.{self.starts}.log", self.env)
             self.starts += 1
+            self.fresh = True
         if self.current != (arm_name, seed):
             if self.policy is not None:
                 self.policy.stop()
@@ -202,6 +206,7 @@ class NodeManager:
             self.policy = NodeProcess("act_policy_node", exe, _policy_params(arm, seed, self.cfg.task, self.steps),
                                       self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", self.env)
             self.starts += 1
+            self.fresh = True
             self.current = (arm_name, seed)
 
     def remember_shm(self) -> None:
@@ -286,7 +291,10 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
                 try:
                     if not attach:
                         nodes.use(e.arm, e.seed)
-                    data = run_episode(controller, pose, steps, nodes.processes, on_connected=nodes.remember_shm)
+                    first_step_s = FIRST_STEP_TIMEOUT_S if nodes.fresh else HANG_TIMEOUT_S
+                    data = run_episode(controller, pose, steps, nodes.processes, first_step_timeout_s=first_step_s,
+                                       on_connected=nodes.remember_shm)
+                    nodes.fresh = False
                     break
                 except EpisodeFailed as exc:
                     where = f"{e.arm} seed {e.seed} pose {e.pose_index}"
