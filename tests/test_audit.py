@@ -12,8 +12,6 @@ import subprocess
 import sys
 import time
 
-import h5py
-import numpy as np
 import pytest
 
 from act_eval_orchestrator import cli
@@ -21,41 +19,16 @@ from act_eval_orchestrator.core.audit import audit_experiment
 from act_eval_orchestrator.core.bagfile import EPISODE_TOPIC, TYPESTORE, write_episode_bag
 from act_eval_orchestrator.runner import run_main
 from nodeproc import ROOT
+from tiny_policy import H, W, train_tiny
 
-STEPS, H, W = 30, 24, 32
-TINY = ["image_height_px=24", "image_width_px=32", "hidden_dim=32", "n_heads=2", "ff_dim=64",
-        "enc_layers=1", "dec_layers=1", "vae_enc_layers=1", "latent_dim=4", "chunk_size_steps=5",
-        "batch_size=2", "num_workers=0", "val_every_steps=0", "checkpoint_every_steps=0",
-        "steps=2", "split=all", "bf16_autocast=false", "channels_last=false"]
-
-
-def train_tiny_checkpoint(tmp: pathlib.Path) -> pathlib.Path:
-    """A 2-step ACT checkpoint on 2 random 20-step demos (top camera, 24x32)."""
-    from act_policy_node.core.config import load_config
-    from act_policy_node.training.trainer import train
-
-    rng = np.random.default_rng(0)
-    data = tmp / "data"
-    data.mkdir()
-    base = np.array([0, -0.96, 1.16, 0, -0.3, 0, 0.5] * 2)
-    for i in range(2):
-        action = base + 0.05 * rng.standard_normal((20, 14))
-        with h5py.File(data / f"episode_{i}.hdf5", "w") as f:
-            f.attrs["sim"] = True
-            f["/observations/qpos"] = action + 0.01
-            f["/observations/qvel"] = np.zeros_like(action)
-            f["/observations/images/top"] = rng.integers(0, 255, (20, H, W, 3), dtype=np.uint8)
-            f["/action"] = action
-    cfg = load_config(ROOT / "config/policy/cpu.yaml", TINY, variant="encoder", seed=0)
-    train(cfg, data, tmp / "act_s0", progress=False)
-    return tmp / "act_s0" / "final"
+STEPS = 30
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """bags/aud recorded once: arms scripted and act (seed 0), poses 0 and 1."""
     tmp = tmp_path_factory.mktemp("audit")
-    checkpoint = train_tiny_checkpoint(tmp)
+    checkpoint = train_tiny(tmp)
     (tmp / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     exp = {"name": "aud", "task": "transfer_cube", "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"),
            "pose_indices": [0, 1], "episode_length_steps": STEPS, "sim_config": str(tmp / "sim.yaml"),

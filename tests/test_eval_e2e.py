@@ -4,33 +4,26 @@ recorded command equals the in-process policy's output for the recorded observat
 rerun skips finished episodes and redoes a missing one."""
 import argparse
 import json
-import pathlib
 import shutil
 
 import numpy as np
 import pytest
 import torch
 
-from act_policy_node.core.config import load_config
 from act_policy_node.core.inference import ActPolicy
-from act_policy_node.training.trainer import train
 from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.runner import run_main
 from nodeproc import ROOT
-from tiny_policy import TINY, H, W, tiny_dataset
+from tiny_policy import H, W, train_tiny
 
 STEPS = 12
+
+
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("e2e")
-    data = tiny_dataset(tmp / "data")
-    checkpoints = {}
-    for variant in ("encoder", "no_encoder"):
-        for seed in (0, 1):
-            cfg = load_config(ROOT / "config/policy/cpu.yaml", TINY, variant=variant, seed=seed)
-            out = tmp / f"{variant}_s{seed}"
-            train(cfg, data, out, progress=False)
-            checkpoints[(variant, seed)] = out / "final"
+    checkpoints = {(variant, seed): train_tiny(tmp, variant, seed)
+                   for variant in ("encoder", "no_encoder") for seed in (0, 1)}
     (tmp / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     suite = ROOT / "config/poses/transfer_cube_50.yaml"
     exp = {
