@@ -35,14 +35,13 @@ class EpisodeRecorder(Node):
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
         self.messages: Dict[int, List[tuple]] = defaultdict(list)
         self.rewards: Dict[int, Dict[int, dict]] = defaultdict(dict)
-        self.commands: Dict[int, set] = defaultdict(set)
         self.frame_sha256: Dict[int, Dict[str, Dict[int, str]]] = defaultdict(lambda: defaultdict(dict))
         #: episode -> topic -> steps seen (whether or not the message itself is kept)
         self.seen: Dict[int, Dict[str, set]] = defaultdict(lambda: defaultdict(set))
         self.subscriptions_by_topic = {}
         self.last_activity = time.monotonic()
         self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", RECORDER_QOS, self._header_key)
-        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", RECORDER_QOS, self._command_key)
+        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", RECORDER_QOS, self._header_key)
         self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", RECORDER_QOS, self._reward_key)
         self._sub("sim_state", Float64MultiArray, "std_msgs/msg/Float64MultiArray", RECORDER_QOS,
                   lambda m: (int(m.data[0]), int(m.data[1])))
@@ -76,12 +75,6 @@ class EpisodeRecorder(Node):
         step = convert.step_for_stamp(msg.header.stamp)
         return None if episode is None or step is None else (episode, step)
 
-    def _command_key(self, msg):
-        key = self._header_key(msg)
-        if key is not None:
-            self.commands[key[0]].add(key[1])
-        return key
-
     def _reward_key(self, msg):
         r = convert.reward_from_msg(msg)
         self.rewards[r["episode"]][r["step"]] = r
@@ -114,16 +107,16 @@ class EpisodeRecorder(Node):
     def take(self, episode: int) -> dict:
         """Remove and return an episode's messages, rewards and frame hashes."""
         data = {"messages": self.messages.pop(episode, []), "rewards": self.rewards.pop(episode, {}),
-                "commands": self.commands.pop(episode, set()), "seen": self.seen.pop(episode, {}),
+                "seen": self.seen.pop(episode, {}),
                 "frame_sha256": {c: dict(v) for c, v in self.frame_sha256.pop(episode, {}).items()}}
         return data
 
     def clear(self) -> None:
         """Forget everything (after the nodes were restarted: episode ids start over)."""
-        for store in (self.messages, self.rewards, self.commands, self.frame_sha256, self.seen):
+        for store in (self.messages, self.rewards, self.frame_sha256, self.seen):
             store.clear()
 
     def discard_before(self, episode: int) -> None:
-        for store in (self.messages, self.rewards, self.commands, self.frame_sha256, self.seen):
+        for store in (self.messages, self.rewards, self.frame_sha256, self.seen):
             for old in [e for e in list(store) if e < episode]:
                 store.pop(old, None)

@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from std_srvs.srv import Trigger
 
 from act_sim_node.core.config import load_sim_config
+from act_sim_node.core.provenance import code_revision
 
 from .core.bagfile import is_finished_episode, remove_staging, write_episode_bag
 from .core.experiment import (episode_grid, episode_relpath, experiment_hash, load_experiment,
@@ -48,16 +49,6 @@ MAX_EPISODE_ATTEMPTS = 3
 HANG_TIMEOUT_S = 5.0
 #: Allowance for the first step after a (re)start: checkpoint loading, first inference.
 FIRST_STEP_TIMEOUT_S = 60.0
-
-
-def code_revision() -> str:
-    root = pathlib.Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=os.environ.get("ACT_HARNESS_ROOT", root),
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-        return rev or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 class Controller:
@@ -278,7 +269,7 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
     arms = {a.name: a for a in cfg.arms}
-    exp_hash, revision = experiment_hash(cfg), code_revision()
+    exp_hash, revision = experiment_hash(cfg), code_revision(mark_dirty=False)  # audit wants a bare sha
     nodes = NodeManager(cfg, suite, steps, env, logs, suite["poses"][todo[0].pose_index])
     try:
         recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context)
@@ -366,14 +357,16 @@ def run_workers(args, cfg, suite, bags_root: pathlib.Path, workers: int) -> dict
             "--no-report", "--quiet"] + [f"--set={item}" for item in (getattr(args, "set", None) or [])]
     logs = bags_root / cfg.name / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    finished_before = sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)
+    def done() -> int:
+        return sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)
+
+    finished_before = done()
     children = []
     try:
         for i in range(workers):
             log = open(logs / f"worker{i}.log", "w")
             children.append((subprocess.Popen(base + ["--shard", f"{i}/{workers}"], stdout=log,
                                               stderr=subprocess.STDOUT), log))
-        done = lambda: sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)  # noqa: E731
         with tqdm(total=len(grid), initial=done(), desc=f"{cfg.name} x{workers}", unit="ep",
                   disable=getattr(args, "quiet", False)) as bar:
             while any(p.poll() is None for p, _ in children):
@@ -392,8 +385,7 @@ def run_workers(args, cfg, suite, bags_root: pathlib.Path, workers: int) -> dict
                 except subprocess.TimeoutExpired:
                     proc.kill()
             log.close()
-    finished_after = sum(is_finished_episode(bags_root / episode_relpath(cfg.name, *e)) for e in grid)
-    return {"grid": len(grid), "skipped": finished_before, "recorded": finished_after - finished_before,
+    return {"grid": len(grid), "skipped": finished_before, "recorded": done() - finished_before,
             "bags": str(bags_root / cfg.name)}
 
 

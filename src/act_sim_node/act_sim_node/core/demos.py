@@ -15,7 +15,6 @@ import multiprocessing
 import os
 import pathlib
 import shutil
-import subprocess
 import tempfile
 import time
 from typing import Any, Dict, Optional
@@ -23,6 +22,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from .config import SimConfig
+from .provenance import code_revision
 from .hdf5_io import write_episode
 from .poses import sample_initial_pose
 from .rewards import is_success
@@ -127,19 +127,6 @@ def _worker_attempt(attempt: int) -> DemoEpisode:
     task, seed, planted = _WORKER["plan"]
     pose, choice = plan_attempt(task, seed, attempt, planted)
     return _WORKER["recorder"].record(attempt, pose, choice)
-
-
-def code_revision() -> str:
-    """`git rev-parse HEAD` of the harness checkout (+ "-dirty"), or "unknown"."""
-    here = pathlib.Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return (rev + ("-dirty" if dirty else "")) if rev else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted_choice: bool = False,
