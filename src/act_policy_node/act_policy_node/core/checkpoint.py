@@ -12,13 +12,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+from act_sim_node.core.provenance import code_revision as _shared_code_revision
 
 from .config import PolicyConfig, config_from_dict
 from .model import ACT, count_parameters
@@ -62,19 +63,10 @@ def _atomic_write(path: Path, write) -> None:
     os.replace(tmp, path)
 
 
-def code_revision() -> str | None:
-    """`git rev-parse HEAD` of the checkout holding this file ('+dirty' if modified)."""
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-        if rev.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, capture_output=True, text=True, timeout=5)
-        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
+def code_revision() -> str:
+    """The harness checkout's git revision ("-dirty" if tracked files are modified, "unknown"
+    outside a checkout): the one helper the demos and the runner use too."""
+    return _shared_code_revision(mark_dirty=True)
 
 
 def checkpoint_sha256(path) -> str:

@@ -89,10 +89,14 @@ class Trainer:
         self.sample_gen = torch.Generator(device=self.device)
         self.sample_gen.manual_seed(cfg.seed + SAMPLE_SEED_OFFSET)
         self.step, self.best_val = 0, None
+        # The code that trains: taken once when this process starts (later edits to the
+        # checkout must not relabel its checkpoints); a resumed run lists each session's.
+        self.code_revisions: list[str] = []
         self.last_train: dict = {}
         self.last_val: dict = {}
         if self.resuming:
             self._resume()
+        self.code_revisions.append(ckpt.code_revision())
 
     # ------------------------------------------------------------------ state
     def _rng_state(self) -> dict:
@@ -109,6 +113,7 @@ class Trainer:
         self.step, self.best_val = int(scalars["step"]), scalars.get("best_val")
         self.last_val = scalars.get("last_val", {})
         self.last_train = scalars.get("last_train", {})
+        self.code_revisions = list(scalars.get("code_revisions", []))
         torch.set_rng_state(rng["torch_cpu"])
         self.sample_gen.set_state(rng["sample"].to(self.sample_gen.get_state().device))
         if "torch_cuda" in rng and self.device.type == "cuda":
@@ -118,7 +123,8 @@ class Trainer:
         return {"dataset_hash": self.data_hash, "data_dir": str(self.data_dir),
                 "seed": self.cfg.seed, "step": self.step,
                 "losses": {"train": self.last_train, "val": self.last_val},
-                "best_val": self.best_val, "code_revision": ckpt.code_revision(),
+                "best_val": self.best_val, "code_revision": self.code_revisions[-1],
+                "code_revisions": self.code_revisions,
                 "torch_version": torch.__version__,
                 "split": {"mode": self.cfg.split, "train_episodes": self.train_ids,
                           "val_episodes": self.val_ids}, **(extra or {})}
@@ -128,7 +134,8 @@ class Trainer:
         if with_state:
             ckpt.save_train_state(self.out_dir / stem, self.optimizer,
                                   {"step": self.step, "best_val": self.best_val,
-                                   "last_val": self.last_val, "last_train": self.last_train},
+                                   "last_val": self.last_val, "last_train": self.last_train,
+                                   "code_revisions": self.code_revisions},
                                   self._rng_state())
 
     # ------------------------------------------------------------------ loops
