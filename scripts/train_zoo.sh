@@ -14,6 +14,6 @@ fi
 for seed in 0 1 2; do
   for variant in encoder no_encoder; do
     act-policy train --config config/policy/cpu.yaml --variant "$variant" --data "$DATA" \
-      --seed "$seed" --steps "$STEPS" --out "zoo/cpu_${variant}_s${seed}" --device "$DEVICE"
+      --seed "$seed" --steps "$STEPS" --out "runs/zoo/cpu_${variant}_s${seed}" --device "$DEVICE"
   done
 done
