@@ -1,19 +1,36 @@
 #!/usr/bin/env bash
-# Train the model zoo of the encoder ablation: cpu preset, with and without the CVAE encoder,
-# training seeds 0-2, on 50 scripted Transfer Cube demos. Resumable: rerun after an
-# interruption and each run continues from its last checkpoint. DEVICE=auto uses a GPU when there is one.
-#   source env.sh && STEPS=8000 scripts/train_zoo.sh
+# Train the model zoo of the encoder ablation and export it into zoo/: cpu preset, with and
+# without the CVAE encoder, training seeds 0-2, on 50 scripted Transfer Cube demos.
+#   source env.sh && scripts/train_zoo.sh            # all six; SEEDS="0" VARIANTS="encoder" for some
+# Training runs live in runs/zoo/<name>/ (git-ignored: periodic checkpoints and the resumable
+# 'last'); rerun after an interruption and each run continues from its last checkpoint
+# (every 1000 steps). A finished run's best-validation checkpoint (the original's
+# policy_best.ckpt) is exported once to zoo/<name>/best with bf16 parameters, its sidecar
+# holding the provenance and the commands below. DEVICE=auto uses a GPU when there is one.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS="${STEPS:-8000}"
 DEVICE="${DEVICE:-auto}"
 DATA="${DATA:-data/transfer_cube_50}"
+SEEDS="${SEEDS:-0 1 2}"
+VARIANTS="${VARIANTS:-encoder no_encoder}"
+demos_cmd=(act-sim demos --task transfer_cube --episodes 50 --seed 0 --out "$DATA"
+           --config config/sim_cpu.yaml)
 if [ ! -f "$DATA/manifest.json" ]; then
-  act-sim demos --task transfer_cube --episodes 50 --seed 0 --out "$DATA" --config config/sim_cpu.yaml
+  "${demos_cmd[@]}"
 fi
-for seed in 0 1 2; do
-  for variant in encoder no_encoder; do
-    act-policy train --config config/policy/cpu.yaml --variant "$variant" --data "$DATA" \
-      --seed "$seed" --steps "$STEPS" --out "runs/zoo/cpu_${variant}_s${seed}" --device "$DEVICE"
+for seed in $SEEDS; do
+  for variant in $VARIANTS; do
+    name="cpu_${variant}_s${seed}"
+    train_cmd=(act-policy train --config config/policy/cpu.yaml --variant "$variant"
+               --data "$DATA" --seed "$seed" --steps "$STEPS" --out "runs/zoo/$name")
+    if [ ! -f "runs/zoo/$name/final.safetensors" ]; then
+      "${train_cmd[@]}" --device "$DEVICE"
+    fi
+    if [ ! -f "zoo/$name/best.safetensors" ]; then
+      export_cmd=(act-policy export "runs/zoo/$name/best" "zoo/$name/best" --dtype bfloat16)
+      "${export_cmd[@]}" --reproduce "${demos_cmd[*]}" --reproduce "${train_cmd[*]}" \
+        --reproduce "${export_cmd[*]}"
+    fi
   done
 done

@@ -4,6 +4,8 @@
         --steps 8000 --out runs/cpu_enc_s0 [--beta 0] [--free-bits 0.5] [--set key=value ...]
     act-policy probe runs/cpu_enc_s0/best --data DIR [--json probes.json]
     act-policy info runs/cpu_enc_s0/best
+    act-policy export runs/cpu_enc_s0/best zoo/cpu_enc_s0/best [--dtype bfloat16] \
+        [--reproduce "COMMAND" ...]
 
 Bad input (missing file, malformed YAML, a checkpoint that does not match its config) gives a
 one-line error on stderr and exit status 2, before anything is written.
@@ -125,6 +127,7 @@ def cmd_info(args) -> int:
             "step": prov.get("step"), "seed": prov.get("seed"),
             "dataset_hash": prov.get("dataset_hash"), "code_revision": prov.get("code_revision"),
             "losses": prov.get("losses"), "best_val": prov.get("best_val"),
+            "stored_as": loaded.meta.get("export", {}).get("weights_dtype", "float32"),
             "config": loaded.config.to_dict()}
     if args.json:
         print(json.dumps(info, indent=2))
@@ -135,6 +138,15 @@ def cmd_info(args) -> int:
         print("config:")
         for k, v in info["config"].items():
             print(f"  {k:<24} {v}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .core.checkpoint import checkpoint_sha256, export_checkpoint
+
+    weights = export_checkpoint(args.checkpoint, args.out, args.dtype, args.reproduce)
+    print(f"{weights} ({weights.stat().st_size / 2**20:.1f} MiB, {args.dtype} parameters) "
+          f"sha256 {checkpoint_sha256(args.out)}")
     return 0
 
 
@@ -175,6 +187,15 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print JSON")
     i.add_argument("--threads", type=int)
     i.set_defaults(func=cmd_info)
+
+    e = sub.add_parser("export", help="copy a checkpoint with its parameters stored in a "
+                                      "smaller float type (for the committed zoo)")
+    e.add_argument("checkpoint")
+    e.add_argument("out", help="new checkpoint stem (must not exist)")
+    e.add_argument("--dtype", choices=("bfloat16", "float16", "float32"), default="bfloat16")
+    e.add_argument("--reproduce", action="append", metavar="COMMAND",
+                   help="a command that reproduces the source checkpoint (repeatable)")
+    e.set_defaults(func=cmd_export)
     return p
 
 

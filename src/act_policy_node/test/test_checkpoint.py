@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from act_policy_node.core.checkpoint import (CheckpointError, checkpoint_sha256, load_checkpoint,
-                                             save_checkpoint)
+from safetensors.torch import load_file
+
+from act_policy_node.core.checkpoint import (CheckpointError, checkpoint_sha256, export_checkpoint,
+                                             load_checkpoint, save_checkpoint)
 from act_policy_node.core.model import ACT
 from act_policy_node.core.normalization import NormStats
 
@@ -96,3 +98,24 @@ def test_missing_and_malformed_sidecars(tmp_path, tiny_cfg):
         load_checkpoint(tmp_path / "ck")
     with pytest.raises(CheckpointError, match="is a directory"):
         load_checkpoint(tmp_path)
+
+
+def test_export_stores_parameters_in_bf16_and_loads_back_as_float32(tmp_path, tiny_cfg):
+    model = _save(tmp_path, tiny_cfg)
+    src_sha = checkpoint_sha256(tmp_path / "ck")
+    export_checkpoint(tmp_path / "ck", tmp_path / "zoo" / "ck", "bfloat16", ["make it"])
+    stored = load_file(str(tmp_path / "zoo" / "ck.safetensors"))
+    params = dict(model.named_parameters())
+    buffers = {k: v for k, v in model.state_dict().items() if k not in params}
+    assert params and all(stored[k].dtype == torch.bfloat16 for k in params)
+    assert buffers and all(torch.equal(stored[k], buffers[k]) for k in buffers)  # BN stats exact
+    loaded = load_checkpoint(tmp_path / "zoo" / "ck")
+    got = dict(loaded.model.named_parameters())
+    for k, v in params.items():
+        assert got[k].dtype == torch.float32
+        assert torch.equal(got[k], v.detach().to(torch.bfloat16).float())
+    assert loaded.meta["export"] == {"source": str(tmp_path / "ck"), "source_sha256": src_sha,
+                                     "weights_dtype": "bfloat16", "reproduce": ["make it"]}
+    assert loaded.meta["provenance"] == {"seed": 0, "step": 3}
+    with pytest.raises(CheckpointError, match="already exists"):  # never overwrites
+        export_checkpoint(tmp_path / "ck", tmp_path / "zoo" / "ck")

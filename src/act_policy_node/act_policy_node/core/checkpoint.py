@@ -163,6 +163,37 @@ def load_checkpoint(path, device="cpu") -> LoadedCheckpoint:
     return LoadedCheckpoint(model, cfg, norm, meta, checkpoint_sha256(path), weights)
 
 
+STORAGE_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16,
+                  "float16": torch.float16}
+
+
+def export_checkpoint(src, dst, weights_dtype: str = "bfloat16",
+                      reproduce: list[str] | None = None) -> Path:
+    """Copy checkpoint `src` to `dst` for distribution, its float *parameters* stored as
+    `weights_dtype` (buffers such as BatchNorm statistics keep their dtype; loading casts back
+    to float32). The sidecar keeps the source's config, normalization and provenance and adds
+    an `export` block: source path and sha256, storage dtype and the commands that reproduce
+    the source (`reproduce`). Refuses to overwrite an existing `dst`."""
+    if weights_dtype not in STORAGE_DTYPES:
+        raise CheckpointError(f"weights dtype {weights_dtype!r} not one of {sorted(STORAGE_DTYPES)}")
+    loaded = load_checkpoint(src)
+    weights, sidecar = checkpoint_paths(dst)
+    for p in (weights, sidecar):
+        if p.exists():
+            raise CheckpointError(f"{p} already exists; export to a new name")
+    params = {name for name, _ in loaded.model.named_parameters()}
+    dtype = STORAGE_DTYPES[weights_dtype]
+    state = {k: (v.to(dtype) if k in params and v.is_floating_point() else v).contiguous()
+             for k, v in read_weights(loaded.weights_path).items()}
+    meta = dict(loaded.meta)
+    meta["export"] = {"source": str(src), "source_sha256": loaded.sha256,
+                      "weights_dtype": weights_dtype, "reproduce": list(reproduce or [])}
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(weights, lambda p: save_file(state, str(p), metadata={"format": FORMAT}))
+    _atomic_write(sidecar, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))
+    return weights
+
+
 # ----------------------------------------------------------------------------- train state
 def save_train_state(path, optimizer: torch.optim.Optimizer, scalars: dict,
                      rng: dict[str, torch.Tensor]) -> None:
