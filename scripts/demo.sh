@@ -1,28 +1,22 @@
 #!/usr/bin/env bash
-# `make demo`: the main job on an embedded default.
-#  1. a small scripted dataset for both ALOHA tasks (original ACT HDF5 layout), new folder
-#     under data/demo/ each run;
-#  2. the evaluation harness end to end with the scripted policy node as the arm: shared pose
-#     suite, sim + policy as ROS 2 processes, every episode an MCAP bag under bags/, scored
-#     and reported (rerunning skips finished episodes).
-# The encoder-vs-no-encoder comparison on trained checkpoints (config/experiments/
-# encoder_ablation_cpu.yaml) becomes the default once the model zoo is trained (issue 4).
+# `make demo`: the main job on its embedded default. ACT with vs without its CVAE encoder,
+# the committed model zoo (zoo/, cpu preset, paired by training seed), evaluated through the
+# ROS 2 nodes (sim + policy processes in a ROS domain of their own) on a shared Transfer Cube
+# pose suite; every episode an MCAP rosbag2 bag under bags/<experiment>/; then the paired
+# table, report (results.md / results.json) and plot (results.png).
+#   DEMO_CONFIG   experiment (default config/experiments/encoder_ablation_demo.yaml)
+#   DEMO_WORKERS  sim/policy pairs run in parallel (default 2, one per core here)
+# Rerunning skips the episodes already recorded; `rm -r bags/<experiment>` starts afresh.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-EPISODES="${DEMO_EPISODES:-3}"
-OUT="data/demo/$(date +%Y%m%d-%H%M%S)"
+CONFIG="${DEMO_CONFIG:-config/experiments/encoder_ablation_demo.yaml}"
+WORKERS="${DEMO_WORKERS:-2}"
 start=$(date +%s)
-for task in transfer_cube insertion; do
-  act-sim demos --task "$task" --episodes "$EPISODES" --seed 0 --out "$OUT/$task" --config config/sim_cpu.yaml
-done
+echo "== act-eval run $CONFIG --workers $WORKERS"
+act-eval run "$CONFIG" --workers "$WORKERS"
+name=$(python -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$CONFIG")
 echo
-for task in transfer_cube insertion; do
-  echo "== act-eval run config/experiments/scripted_${task}.yaml"
-  act-eval run "config/experiments/scripted_${task}.yaml"
-  echo
-done
-if [ ! -f zoo/cpu_encoder_s0/best.json ]; then
-  echo "note: no trained model zoo yet, so the encoder ablation (config/experiments/encoder_ablation_cpu.yaml)"
-  echo "      is not part of this demo; scripts/train_zoo.sh trains it (docs/evaluation.md)."
-fi
-echo "demo finished in $(( $(date +%s) - start )) s; datasets under $OUT, bags and reports under bags/"
+echo "audit these bags (re-simulate every episode, re-check scores and provenance):"
+echo "  source env.sh && act-eval audit bags/$name"
+echo "the model zoo, its provenance and reproducing commands: zoo/README.md"
+echo "demo finished in $(( $(date +%s) - start )) s"

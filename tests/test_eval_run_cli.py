@@ -61,7 +61,7 @@ def test_attach_drives_nodes_started_separately(tmp_path, start_node):
         policy = start_node("act_policy_node", "scripted_policy", {"episode_length_steps": steps},
                             name=f"policy{seed}")
         assert run_main(argparse.Namespace(config=str(path), bags=str(tmp_path / "bags"), set=[],
-                                           attach=True, arm="scripted", seed=seed, quiet=True,
+                                           attach=True, arm=["scripted"], seed=[seed], quiet=True,
                                            no_report=True)) == 0
         policy.stop()
     done = sorted((tmp_path / "bags" / "attached").glob("scripted/seed*/pose*/episode.json"))

@@ -101,9 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", help="experiment config, e.g. config/experiments/NAME.yaml")
     run.add_argument("--attach", action="store_true",
                      help="drive sim and policy nodes already started with `ros2 run`")
-    run.add_argument("--arm", default=None, help="with --attach: the arm the running policy "
-                                                 "node serves")
-    run.add_argument("--seed", default=None, type=int, help="with --attach: its training seed")
+    run.add_argument("--arm", action="append", default=None,
+                     help="run only this arm (repeatable); with --attach: the one arm the "
+                          "running policy node serves")
+    run.add_argument("--seed", action="append", default=None, type=int,
+                     help="run only this training seed (repeatable; only its checkpoints "
+                          "need to exist); with --attach: the policy node's one seed")
     run.add_argument("--bags", default=None, help="bags root folder (default bags/)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--no-report", action="store_true", help="do not write the report at the end")

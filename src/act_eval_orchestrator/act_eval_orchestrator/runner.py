@@ -15,7 +15,7 @@ import pathlib
 import signal
 import subprocess
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -233,8 +233,14 @@ def _write_experiment_record(cfg, folder: pathlib.Path) -> None:
     path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
 
 
+def selected_grid(cfg, suite, only_arms=None, only_seeds=None) -> list:
+    """The experiment's grid restricted to the arms / training seeds given (None = all)."""
+    return [e for e in episode_grid(cfg, suite)
+            if (only_arms is None or e.arm in only_arms) and (only_seeds is None or e.seed in only_seeds)]
+
+
 def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool = True,
-                   only_arm: Optional[str] = None, only_seed: Optional[int] = None,
+                   only_arms: Optional[Sequence[str]] = None, only_seeds: Optional[Sequence[int]] = None,
                    shard: Optional[tuple] = None) -> dict:
     """Run every unfinished (arm, seed, pose) of the grid; returns counts.
 
@@ -247,8 +253,7 @@ def run_experiment(cfg, suite, bags_root, attach: bool = False, progress: bool =
     bags_root = pathlib.Path(bags_root)
     sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
     steps = int(cfg.episode_length_steps or sim_cfg.episode_steps)
-    grid = [e for e in episode_grid(cfg, suite)
-            if (only_arm is None or e.arm == only_arm) and (only_seed is None or e.seed == only_seed)]
+    grid = selected_grid(cfg, suite, only_arms, only_seeds)
     if shard is not None:   # worker i of n takes every n-th cell (in grid order)
         grid = [e for j, e in enumerate(grid) if j % shard[1] == shard[0]]
     todo = [e for e in grid if not is_finished_episode(bags_root / episode_relpath(cfg.name, *e))]
@@ -351,10 +356,12 @@ def run_workers(args, cfg, suite, bags_root: pathlib.Path, workers: int) -> dict
 
     from tqdm import tqdm
 
-    grid = episode_grid(cfg, suite)
+    only_arms, only_seeds = getattr(args, "arm", None), getattr(args, "seed", None)
+    grid = selected_grid(cfg, suite, only_arms, only_seeds)
     _write_experiment_record(cfg, bags_root / cfg.name)
     base = [sys.executable, "-m", "act_eval_orchestrator.cli", "run", str(args.config), "--bags", str(bags_root),
             "--no-report", "--quiet"] + [f"--set={item}" for item in (getattr(args, "set", None) or [])]
+    base += [f"--arm={a}" for a in only_arms or []] + [f"--seed={k}" for k in only_seeds or []]
     logs = bags_root / cfg.name / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     def done() -> int:
@@ -391,13 +398,13 @@ def run_workers(args, cfg, suite, bags_root: pathlib.Path, workers: int) -> dict
 
 def run_main(args) -> int:
     """CLI entry (`act-eval run CONFIG [--attach --arm A --seed S] [--bags DIR] [--set k=v]`)."""
-    cfg = load_experiment(args.config, parse_overrides(getattr(args, "set", None)))
+    only_arms, only_seeds = getattr(args, "arm", None), getattr(args, "seed", None)
+    cfg = load_experiment(args.config, parse_overrides(getattr(args, "set", None)),
+                          arms=only_arms, seeds=only_seeds)
     suite = load_experiment_suite(cfg)
     bags_root = pathlib.Path(args.bags) if getattr(args, "bags", None) else resolve_path("bags")
     attach = bool(getattr(args, "attach", False))
-    only_arm, only_seed = getattr(args, "arm", None), getattr(args, "seed", None)
-    if attach and (only_arm is None or only_seed is None) and len(episode_grid(cfg, suite)) and \
-            len({(e.arm, e.seed) for e in episode_grid(cfg, suite)}) > 1:
+    if attach and len({(e.arm, e.seed) for e in selected_grid(cfg, suite, only_arms, only_seeds)}) > 1:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
     started = time.time()
     # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
@@ -408,7 +415,7 @@ def run_main(args) -> int:
             raise ValueError("--workers starts its own nodes; it cannot be combined with --attach")
         summary = run_workers(args, cfg, suite, bags_root, workers)
     else:
-        summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arm=only_arm, only_seed=only_seed,
+        summary = run_experiment(cfg, suite, bags_root, attach=attach, only_arms=only_arms, only_seeds=only_seeds,
                                  progress=not getattr(args, "quiet", False),
                                  shard=_parse_shard(getattr(args, "shard", None)))
     print(f"{cfg.name}: recorded {summary['recorded']} episode(s), skipped {summary['skipped']} "

@@ -36,7 +36,7 @@ def test_run_calls_the_runner_lazily(monkeypatch):
     assert args.set == ["episode_length_steps=20", "record_images=none"]
     assert (args.arm, args.seed, args.quiet) == (None, None, False)
     assert main(["run", "x.yaml", "--attach", "--arm", "a", "--seed", "2", "--quiet"]) == 0
-    assert (seen["args"].arm, seen["args"].seed, seen["args"].quiet) == ("a", 2, True)
+    assert (seen["args"].arm, seen["args"].seed, seen["args"].quiet) == (["a"], [2], True)
 
 
 def test_run_errors_are_one_line(monkeypatch, capsys):

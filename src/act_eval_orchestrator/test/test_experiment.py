@@ -90,6 +90,18 @@ def test_missing_checkpoint(root):
     assert "runs/without_encoder_s1/best.json" in message
 
 
+def test_selected_seeds_need_only_their_checkpoints(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    (root / "runs/without_encoder_s1/best.json").unlink()   # seed 1 not trained yet
+    cfg = load_experiment(_write(root, values), root=root, seeds=[0])
+    assert cfg.arm("without_encoder").seeds == [0, 1]      # the experiment itself is unchanged
+    assert "checkpoints[1]: missing checkpoint file" in _error(root, values, seeds=[1])
+    assert "checkpoints[1]: missing" in _error(root, values, arms=["without_encoder"])
+    load_experiment(_write(root, values), root=root, arms=["with_encoder"])
+    assert "seed 7 is not in the experiment (seeds: [0, 1])" in _error(root, values, seeds=[7])
+    assert "arm 'nope' is not in the experiment" in _error(root, values, arms=["nope"])
+
+
 def test_pose_suite_for_wrong_task(root):
     values = experiment_values(root, "config/poses/ins.yaml")
     message = _error(root, values)

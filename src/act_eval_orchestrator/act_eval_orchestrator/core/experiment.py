@@ -307,13 +307,20 @@ def load_experiment_suite(cfg: ExperimentConfig, root=None) -> Dict[str, Any]:
     return suite
 
 
-def check_experiment_files(cfg: ExperimentConfig, root=None) -> None:
-    """Check that the sim config, pose suite and every checkpoint (.safetensors + .json) exist."""
+def check_experiment_files(cfg: ExperimentConfig, root=None,
+                           arms: Optional[Iterable[str]] = None,
+                           seeds: Optional[Iterable[int]] = None) -> None:
+    """Check that the sim config, pose suite and every checkpoint (.safetensors + .json) exist;
+    with `arms` / `seeds`, only the checkpoints of the selected cells (see `select_cells`)."""
     if not resolve_path(cfg.sim_config, root).is_file():
         raise ExperimentError(f"sim_config: no such file {cfg.sim_config}")
     load_experiment_suite(cfg, root)
     for arm in cfg.arms:
+        if arms is not None and arm.name not in set(arms):
+            continue
         for seed, stem in arm.checkpoints.items():
+            if seeds is not None and seed not in set(seeds):
+                continue
             base = resolve_path(stem, root)
             for suffix in (".safetensors", ".json"):
                 if not base.with_name(base.name + suffix).is_file():
@@ -322,7 +329,8 @@ def check_experiment_files(cfg: ExperimentConfig, root=None) -> None:
 
 
 def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
-                    check_files: bool = True) -> ExperimentConfig:
+                    check_files: bool = True, arms: Optional[Iterable[str]] = None,
+                    seeds: Optional[Iterable[int]] = None) -> ExperimentConfig:
     """ExperimentConfig from a YAML file, `overrides` on top, validated.
 
     Args:
@@ -330,6 +338,8 @@ def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
         overrides: top-level settings replacing the file's (see `parse_overrides`).
         root: repository root for relative paths (see `repo_root`).
         check_files: also check the pose suite, sim config and checkpoints on disk.
+        arms, seeds: the cells to be run (None = all): they must exist in the config, and
+            only their checkpoints are checked on disk.
     Raises:
         ExperimentError: one line, naming the file and the field.
     """
@@ -351,8 +361,9 @@ def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
                 raise ExperimentError(f"override: {key!r} is not an overridable setting")
         values.update(overrides or {})
         cfg = _build(ExperimentConfig, values, "experiment")
+        select_cells(cfg, arms, seeds)
         if check_files:
-            check_experiment_files(cfg, root)
+            check_experiment_files(cfg, root, arms, seeds)
         return cfg
     except ExperimentError as exc:
         raise ExperimentError(f"{path}: {exc}") from None
@@ -382,6 +393,20 @@ def episode_grid(cfg: ExperimentConfig, suite: Dict[str, Any]) -> List[Episode]:
     seeds = sorted({s for arm in cfg.arms for s in arm.seeds})
     return [Episode(arm.name, seed, pose) for seed in seeds for arm in cfg.arms
             if seed in arm.seeds for pose in poses]
+
+
+def select_cells(cfg: ExperimentConfig, arms: Optional[Iterable[str]] = None,
+                 seeds: Optional[Iterable[int]] = None) -> None:
+    """Check a selection of arms / training seeds (None = all) against the config; raise
+    ExperimentError naming an arm or seed that the experiment does not have."""
+    known_arms = [a.name for a in cfg.arms]
+    known_seeds = sorted({s for a in cfg.arms for s in a.seeds})
+    for name in arms or ():
+        if name not in known_arms:
+            raise ExperimentError(f"arm {name!r} is not in the experiment (arms: {known_arms})")
+    for seed in seeds or ():
+        if seed not in known_seeds:
+            raise ExperimentError(f"seed {seed} is not in the experiment (seeds: {known_seeds})")
 
 
 def episode_relpath(experiment: str, arm: str, seed: int, pose_index: int) -> pathlib.Path:
