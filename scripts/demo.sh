@@ -12,11 +12,32 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 CONFIG="${DEMO_CONFIG:-config/experiments/encoder_ablation_demo.yaml}"
 WORKERS="${DEMO_WORKERS:-2}"
 start=$(date +%s)
-echo "== act-eval run $CONFIG --workers $WORKERS"
-act-eval run "$CONFIG" --workers "$WORKERS"
+# The training seeds whose checkpoints exist for every arm (the zoo is trained seed by seed;
+# scripts/train_zoo.sh): all of them, or a --seed selection and a note of what is missing.
+seed_args=$(python - "$CONFIG" <<'PY'
+import sys
+from act_eval_orchestrator.core.experiment import load_experiment, resolve_path
+
+cfg = load_experiment(sys.argv[1], check_files=False)
+def trained(stem):
+    base = resolve_path(stem)
+    return all(base.with_name(base.name + s).is_file() for s in (".safetensors", ".json"))
+seeds = sorted({s for arm in cfg.arms for s in arm.seeds})
+ready = [s for s in seeds if all(trained(a.checkpoints[s]) for a in cfg.arms if s in a.seeds)]
+if not ready:
+    sys.exit(f"demo: no training seed has all its checkpoints in zoo/ yet: run scripts/train_zoo.sh")
+if ready != seeds:
+    print(f"demo: note: seeds {[s for s in seeds if s not in ready]} of the zoo are not trained "
+          f"yet; running seeds {ready}", file=sys.stderr)
+    print(" ".join(f"--seed {s}" for s in ready))
+PY
+)
+echo "== act-eval run $CONFIG --workers $WORKERS $seed_args"
+# shellcheck disable=SC2086
+act-eval run "$CONFIG" --workers "$WORKERS" $seed_args
 name=$(python -c "import sys, yaml; print(yaml.safe_load(open(sys.argv[1]))['name'])" "$CONFIG")
 echo
 echo "audit these bags (re-simulate every episode, re-check scores and provenance):"
-echo "  source env.sh && act-eval audit bags/$name"
+echo "  source env.sh && act-eval audit bags/$name $seed_args"
 echo "the model zoo, its provenance and reproducing commands: zoo/README.md"
 echo "demo finished in $(( $(date +%s) - start )) s"

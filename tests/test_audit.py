@@ -153,6 +153,15 @@ def test_each_tampering_fails_the_audit(recorded, tmp_path, capsys, tamper, bag,
         assert any(p.kind == "resim" and p.message.startswith("step 0:") for p in report.problems)
 
 
+def test_seed_selection_limits_the_required_grid(recorded, tmp_path):
+    """An experiment run seed by seed (`act-eval run --seed`) is audited the same way."""
+    copy = tampered_copy(recorded, tmp_path)
+    shutil.rmtree(copy / "act/seed0/pose0")
+    assert kinds_of(audit_experiment(copy, seeds=[0])) == {"missing"}
+    report = audit_experiment(copy, seeds=[1])     # no cell of seed 1 is required
+    assert report.problems == [] and report.summary["grid"] == 0 and report.summary["bags"] == 3
+
+
 def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     copy = tampered_copy(recorded, tmp_path)
     change_command(copy / "act/seed0/pose0", step=10)

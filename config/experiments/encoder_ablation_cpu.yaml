@@ -1,6 +1,7 @@
 # The paper's question on this CPU: ACT with vs without its CVAE encoder, cpu preset, three
 # training seeds each, on a shared 50-pose Transfer Cube suite, paired by seed.
-# Checkpoints come from scripts/train_zoo.sh (zoo/ is not trained yet: see docs/evaluation.md).
+# Checkpoints: the committed zoo (zoo/README.md), made by scripts/train_zoo.sh. Until all six
+# are trained, run the trained seeds: act-eval run THIS.yaml --seed 0 [--seed 1] --workers 2
 name: encoder_ablation_cpu
 task: transfer_cube
 pose_suite: config/poses/transfer_cube_50.yaml

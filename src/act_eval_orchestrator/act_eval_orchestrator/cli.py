@@ -56,7 +56,7 @@ def _cmd_audit(args) -> int:
         print(f"{problem.kind:<10} {problem.bag}: {problem.message}", flush=True)
         printed.add(id(problem))
 
-    report = audit_experiment(args.dir, repolicy=args.repolicy,
+    report = audit_experiment(args.dir, repolicy=args.repolicy, seeds=args.seed,
                               progress=lambda folder, problems: [show(p) for p in problems])
     for problem in report.problems:   # experiment-level findings: grid, duplicates, hash
         if id(problem) not in printed:
@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     audit.add_argument("--repolicy", action="store_true",
                        help="also re-run each recorded policy on the recorded observations and "
                             "check every command (act arms need record_images=all)")
+    audit.add_argument("--seed", action="append", type=int, default=None,
+                       help="require the grid of these training seeds only (repeatable; "
+                            "for an experiment run seed by seed)")
     audit.set_defaults(handler=_cmd_audit)
 
     replay = sub.add_parser("replay", help="render an episode bag to video or republish it")

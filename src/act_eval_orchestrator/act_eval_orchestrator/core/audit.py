@@ -327,13 +327,16 @@ def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
     return record, cfg
 
 
-def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress=None) -> AuditReport:
+def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress=None,
+                     seeds=None) -> AuditReport:
     """Audit every bag of `experiment_dir` (bags/<experiment>); see the module docstring.
 
     Args:
         repolicy: also re-run each recorded policy on the recorded observations.
         root: repository root for the relative paths of the config (see resolve_path).
         progress: optional callable(folder, problems) after each bag.
+        seeds: training seeds whose grid cells must all be recorded (None = every seed of
+            the experiment); bags of other seeds are still audited.
     Raises:
         ValueError: not an experiment folder (no or a malformed experiment.json).
     """
@@ -365,8 +368,9 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
                 progress(folder, found)
     finally:
         auditor.close()
+    required = {c for c in grid if seeds is None or c[1] in set(seeds)}
     missing = 0
-    for cell in sorted(grid):
+    for cell in sorted(required):
         if cell not in claims:
             missing += 1
             problems.append(Problem(f"{cell[0]}/seed{cell[1]}/pose{cell[2]}", "missing",
@@ -382,7 +386,7 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
             problems.append(Problem(rels[0], "metadata", f"{home} is not in the experiment grid"))
             failed.update(rels)
     failed &= {str(f.relative_to(exp_dir)) for f in folders}
-    summary = {"experiment": cfg.name, "grid": len(grid), "bags": len(folders),
+    summary = {"experiment": cfg.name, "grid": len(required), "bags": len(folders),
                "passed": len(folders) - len(failed), "failed": len(failed), "missing": missing, "problems": len(problems),
                "resimulated": auditor.resimulated, "repolicy_checked": auditor.repolicy_checked,
                "by_kind": dict(collections.Counter(p.kind for p in problems))}
