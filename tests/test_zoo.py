@@ -1,0 +1,49 @@
+"""The committed model zoo (zoo/<name>/best): every checkpoint loads, is what its folder name
+says (variant, training seed, cpu preset), carries its provenance and reproducing commands,
+and is listed with its sha256 in zoo/README.md; the experiments that use the zoo name only
+checkpoints that are committed or still to be trained by scripts/train_zoo.sh."""
+import re
+
+import pytest
+import torch
+import yaml
+from safetensors.torch import load_file
+
+from act_policy_node.core.checkpoint import checkpoint_sha256, load_checkpoint
+from act_policy_node.core.config import load_config
+from nodeproc import ROOT
+
+ZOO = ROOT / "zoo"
+CHECKPOINTS = sorted(p.with_suffix("") for p in ZOO.glob("*/best.json"))
+NAME = re.compile(r"^cpu_(encoder|no_encoder)_s(\d+)$")
+
+
+def test_the_zoo_is_committed():
+    assert CHECKPOINTS, "no zoo/<name>/best checkpoints"
+    assert all(NAME.match(p.parent.name) for p in CHECKPOINTS), CHECKPOINTS
+
+
+@pytest.mark.parametrize("stem", CHECKPOINTS, ids=[p.parent.name for p in CHECKPOINTS])
+def test_zoo_checkpoint_is_what_its_name_says(stem):
+    variant, seed = NAME.match(stem.parent.name).groups()
+    loaded = load_checkpoint(stem)
+    preset = load_config(ROOT / "config/policy/cpu.yaml", [], variant=variant, seed=int(seed))
+    assert loaded.config == preset.replace(steps=loaded.config.steps)   # cpu preset as shipped
+    prov, export = loaded.meta["provenance"], loaded.meta["export"]
+    assert prov["seed"] == int(seed) and re.fullmatch(r"[0-9a-f]{40}", prov["code_revision"])
+    assert 0 < prov["step"] <= loaded.config.steps
+    assert export["weights_dtype"] == "bfloat16" and len(export["reproduce"]) == 3
+    assert f"--variant {variant}" in export["reproduce"][1] and f"--seed {seed}" in export["reproduce"][1]
+    params = {n for n, _ in loaded.model.named_parameters()}
+    stored = load_file(str(stem.with_suffix(".safetensors")))
+    assert all(stored[n].dtype == torch.bfloat16 for n in params)
+    assert f"`{checkpoint_sha256(stem)[:12]}`" in (ZOO / "README.md").read_text()
+
+
+def test_zoo_experiments_name_zoo_checkpoints():
+    for name in ("encoder_ablation_cpu", "encoder_ablation_demo"):
+        exp = yaml.safe_load((ROOT / f"config/experiments/{name}.yaml").read_text())
+        stems = [s for arm in exp["arms"] for s in arm["checkpoints"].values()]
+        assert len(stems) == 6 and all(NAME.match(s.split("/")[1]) for s in stems), stems
+        committed = {str(p.relative_to(ROOT)) for p in CHECKPOINTS}
+        assert committed <= set(stems)
