@@ -5,7 +5,8 @@ import pytest
 
 from act_eval_orchestrator.cli import main
 from act_eval_orchestrator.core.report import ReportError, build_results, collect_episodes
-from orchestrator_test_utils import write_episode, write_yaml
+from act_eval_orchestrator.core.experiment import ExperimentConfig
+from orchestrator_test_utils import REPO_ROOT, write_episode, write_yaml
 
 SUCCESS = [0, 1, 2, 3, 4]
 FAIL = [0, 1, 2, 2, 1]  # reaches stages 1 and 2 only
@@ -105,6 +106,28 @@ def test_incomplete_grid_warns(tmp_path, capsys):
     assert main(["report", str(folder)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "incomplete grid" in err[0] and "without_encoder/seed2: 2" in err[0]
+
+
+def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, capsys):
+    """An experiment run seed by seed (act-eval run --seed): the report says what is missing."""
+    folder = make_experiment(tmp_path / "ablation", {arm: {s: n for s, n in by_seed.items() if s < 2}
+                                                     for arm, by_seed in CUBE_SUCCESSES.items()})
+    cfg = ExperimentConfig(
+        name="ablation", task="transfer_cube", pose_indices=[0, 1, 2, 3],
+        pose_suite=str(REPO_ROOT / "config/poses/transfer_cube_50.yaml"),
+        compare=["with_encoder", "without_encoder"],
+        arms=[{"name": a, "policy": "act", "checkpoints": {s: f"zoo/{a}_s{s}" for s in (0, 1, 2)}}
+              for a in ("with_encoder", "without_encoder")])
+    (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
+    assert main(["report", str(folder)]) == 0
+    err = capsys.readouterr().err
+    assert "16 of 24 grid episodes recorded; missing episodes of with_encoder/seed2, " \
+           "without_encoder/seed2" in err
+    results = json.loads((folder / "results.json").read_text())
+    assert results["tasks"]["transfer_cube"]["provenance"]["grid"] == {
+        "grid_episodes": 24, "recorded": 16,
+        "not_run": [["with_encoder", 2], ["without_encoder", 2]]}
+    assert "**Incomplete**: 16 of 24 episodes" in (folder / "results.md").read_text()
 
 
 def test_no_compare_record_with_two_arms_warns(tmp_path, capsys):

@@ -35,7 +35,7 @@ import yaml
 from .bagcheck import BagReadError, check_score, check_structure, read_episode_bag, sha256_hex
 from .bagfile import EPISODE_FILE
 from .experiment import (ExperimentConfig, ExperimentError, episode_grid, experiment_hash,
-                         load_experiment_suite, resolve_path)
+                         load_experiment_record, load_experiment_suite, resolve_path)
 from .pose_suite import SuiteError, load_pose_suite
 
 #: Problem kinds, roughly in the order the checks run.
@@ -308,23 +308,6 @@ def episode_folders(exp_dir: pathlib.Path) -> List[pathlib.Path]:
                                or any(f.endswith(".mcap") for f in filenames))):
             found.add(here)
     return sorted(found)
-
-
-def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
-    """experiment.json and the ExperimentConfig it holds; ValueError (one line) if unusable."""
-    path = pathlib.Path(exp_dir) / "experiment.json"
-    if not pathlib.Path(exp_dir).is_dir():
-        raise ValueError(f"{exp_dir}: no such experiment folder")
-    if not path.is_file():
-        raise ValueError(f"{exp_dir}: not an experiment folder (no experiment.json)")
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-        cfg = ExperimentConfig(**{k: v for k, v in record.items() if k != "experiment_hash"})
-    except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
-        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
-    except ExperimentError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    return record, cfg
 
 
 def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress=None,

@@ -29,7 +29,7 @@ import json
 import os
 import pathlib
 import re
-from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
+from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
 
 import yaml
 
@@ -412,3 +412,20 @@ def select_cells(cfg: ExperimentConfig, arms: Optional[Iterable[str]] = None,
 def episode_relpath(experiment: str, arm: str, seed: int, pose_index: int) -> pathlib.Path:
     """Folder of one episode under the bags root: <experiment>/<arm>/seed<k>/pose<i>."""
     return pathlib.Path(experiment) / arm / f"seed{seed}" / f"pose{pose_index}"
+
+
+def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
+    """experiment.json and the ExperimentConfig it holds; ValueError (one line) if unusable."""
+    path = pathlib.Path(exp_dir) / "experiment.json"
+    if not pathlib.Path(exp_dir).is_dir():
+        raise ValueError(f"{exp_dir}: no such experiment folder")
+    if not path.is_file():
+        raise ValueError(f"{exp_dir}: not an experiment folder (no experiment.json)")
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        cfg = ExperimentConfig(**{k: v for k, v in record.items() if k != "experiment_hash"})
+    except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
+        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
+    except ExperimentError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return record, cfg

@@ -18,6 +18,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import yaml
 
 from . import stats
+from .experiment import (episode_grid, load_experiment_record,
+                         load_experiment_suite)
 from .scoring import N_STAGES, score_episode
 
 EPISODE_FORMAT = "act-episode/1"
@@ -166,6 +168,25 @@ def _warn_incomplete(folder, cells, warn) -> None:
         warn(f"{folder}: arms/seeds ran different poses; pairs are not on the same poses")
 
 
+def _grid_status(folder, cells, warn) -> Optional[Dict[str, Any]]:
+    """How much of the experiment's grid (from its experiment.json) the episodes cover:
+    {grid_episodes, recorded, not_run [[arm, seed], ...]}; None without a usable record."""
+    try:
+        _, cfg = load_experiment_record(folder)
+        grid = set(episode_grid(cfg, load_experiment_suite(cfg)))
+    except (ValueError, OSError):   # ExperimentError is a ValueError
+        return None
+    recorded = {(arm, seed, int(e["pose_index"])) for arm, by_seed in cells.items()
+                for seed, eps in by_seed.items() for e in eps}
+    missing = grid - recorded
+    not_run = sorted({(a, s) for a, s, _ in missing})
+    if missing:
+        warn(f"{folder}: {len(grid) - len(missing)} of {len(grid)} grid episodes recorded; "
+             f"missing episodes of {', '.join(f'{a}/seed{s}' for a, s in not_run)}")
+    return {"grid_episodes": len(grid), "recorded": len(grid & recorded),
+            "not_run": [list(c) for c in not_run]}
+
+
 def _unique(values, what: str, warn) -> Any:
     distinct = sorted({v for v in values if v is not None}, key=str)
     if len(distinct) > 1:
@@ -191,6 +212,7 @@ def _provenance(folder, cells, warn) -> Dict[str, Any]:
         "episodes_per_arm_seed": {arm: {seed: len(eps) for seed, eps in by_seed.items()}
                                   for arm, by_seed in cells.items()},
         "n_episodes": len(every),
+        "grid": _grid_status(folder, cells, warn),
     }
 
 
@@ -285,6 +307,11 @@ def render_markdown(results: Dict[str, Any]) -> str:
         lines.append(f"- {r['experiment']} ({task}): experiment hash {p['experiment_hash']}, "
                      f"pose suite {p['pose_suite']} ({p['pose_suite_hash']}), "
                      f"{p['n_episodes']} episodes, code {', '.join(p['code_revisions'])}")
+        grid = p.get("grid")
+        if grid and grid["recorded"] < grid["grid_episodes"]:
+            lines.append(f"- **Incomplete**: {grid['recorded']} of {grid['grid_episodes']} "
+                         f"episodes of the experiment's grid recorded; missing episodes of "
+                         + ", ".join(f"{a}/seed{s}" for a, s in grid["not_run"]))
     return "\n".join(lines) + "\n"
 
 
