@@ -16,16 +16,13 @@ start=$(date +%s)
 # scripts/train_zoo.sh): all of them, or a --seed selection and a note of what is missing.
 seed_args=$(python - "$CONFIG" <<'PY'
 import sys
-from act_eval_orchestrator.core.experiment import load_experiment, resolve_path
+from act_eval_orchestrator.core.experiment import load_experiment, seeds_with_checkpoints
 
 cfg = load_experiment(sys.argv[1], check_files=False)
-def trained(stem):
-    base = resolve_path(stem)
-    return all(base.with_name(base.name + s).is_file() for s in (".safetensors", ".json"))
 seeds = sorted({s for arm in cfg.arms for s in arm.seeds})
-ready = [s for s in seeds if all(trained(a.checkpoints[s]) for a in cfg.arms if s in a.seeds)]
+ready = seeds_with_checkpoints(cfg)
 if not ready:
-    sys.exit(f"demo: no training seed has all its checkpoints in zoo/ yet: run scripts/train_zoo.sh")
+    sys.exit("demo: no training seed has all its checkpoints in zoo/ yet: run scripts/train_zoo.sh")
 if ready != seeds:
     print(f"demo: note: seeds {[s for s in seeds if s not in ready]} of the zoo are not trained "
           f"yet; running seeds {ready}", file=sys.stderr)

@@ -3,7 +3,7 @@ import pytest
 from act_eval_orchestrator.core.experiment import (ExperimentError, episode_grid,
                                                    episode_relpath, experiment_hash,
                                                    load_experiment, load_experiment_suite,
-                                                   parse_overrides)
+                                                   parse_overrides, seeds_with_checkpoints)
 from act_eval_orchestrator.core.pose_suite import generate_pose_suite, write_pose_suite
 from orchestrator_test_utils import experiment_values, write_yaml
 
@@ -95,6 +95,7 @@ def test_selected_seeds_need_only_their_checkpoints(root):
     (root / "runs/without_encoder_s1/best.json").unlink()   # seed 1 not trained yet
     cfg = load_experiment(_write(root, values), root=root, seeds=[0])
     assert cfg.arm("without_encoder").seeds == [0, 1]      # the experiment itself is unchanged
+    assert seeds_with_checkpoints(cfg, root) == [0]
     assert "checkpoints[1]: missing checkpoint file" in _error(root, values, seeds=[1])
     assert "checkpoints[1]: missing" in _error(root, values, arms=["without_encoder"])
     load_experiment(_write(root, values), root=root, arms=["with_encoder"])

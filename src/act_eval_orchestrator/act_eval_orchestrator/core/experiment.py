@@ -321,11 +321,25 @@ def check_experiment_files(cfg: ExperimentConfig, root=None,
         for seed, stem in arm.checkpoints.items():
             if seeds is not None and seed not in set(seeds):
                 continue
-            base = resolve_path(stem, root)
-            for suffix in (".safetensors", ".json"):
-                if not base.with_name(base.name + suffix).is_file():
-                    raise ExperimentError(f"arms.{arm.name}.checkpoints[{seed}]: missing "
-                                          f"checkpoint file {stem}{suffix}")
+            suffix = _missing_checkpoint_file(stem, root)
+            if suffix:
+                raise ExperimentError(f"arms.{arm.name}.checkpoints[{seed}]: missing "
+                                      f"checkpoint file {stem}{suffix}")
+
+
+def _missing_checkpoint_file(stem: str, root=None) -> Optional[str]:
+    """The first of '.safetensors' / '.json' that checkpoint `stem` lacks, else None."""
+    base = resolve_path(stem, root)
+    return next((suffix for suffix in (".safetensors", ".json")
+                 if not base.with_name(base.name + suffix).is_file()), None)
+
+
+def seeds_with_checkpoints(cfg: ExperimentConfig, root=None) -> List[int]:
+    """Training seeds whose checkpoints exist on disk for every act arm that has the seed
+    (scripted arms need none): the seeds that can run while a zoo is trained seed by seed."""
+    seeds = sorted({s for arm in cfg.arms for s in arm.seeds})
+    return [s for s in seeds if all(_missing_checkpoint_file(arm.checkpoints[s], root) is None
+                                    for arm in cfg.arms if s in arm.checkpoints)]
 
 
 def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
