@@ -58,13 +58,14 @@ def test_oversized_and_malformed_messages_do_not_take_nodes_down(tmp_path, start
         client.send(0, 0, np.zeros(1_000_000))               # oversized command: refused
         assert wait_for(lambda: "needs 14 values" in sim.log(), 10, client.spin), sim.log()
         assert client.wait_obs(0, 1, timeout=1) is None      # ... and not applied
-        # A hostile image on the policy's camera topic, then the real lockstep.
-        policy = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked"})
+        # A hostile image latched on the policy's camera topic before the policy starts: at
+        # discovery the policy receives it together with the sim's latched step-0 image, and
+        # it must not evict that one (reader queue deeper than 1, CONTROLLER_QOS).
         pub = client.node.create_publisher(Image, "camera/top/image_raw", OBSERVATION_QOS)
         bad = convert.image_msg(0, 50, np.zeros((24, 32, 3), np.uint8))   # a step still to come
         bad.height = 100_000                                   # data no longer matches the size
-        time.sleep(2.0)
         pub.publish(bad)
+        policy = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked"})
         # The policy still answers the sim's real observations: the episode completes.
         assert client.wait_obs(0, 60, timeout=60) is not None, policy.log()
         assert policy.proc.poll() is None

@@ -17,7 +17,7 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
 from act_sim_node import convert
 from act_sim_node.core.constants import N_JOINTS
-from act_sim_node.qos import COMMAND_QOS, OBSERVATION_QOS
+from act_sim_node.qos import COMMAND_QOS, CONTROLLER_QOS
 
 Key = Tuple[int, int]
 #: Images larger than this on either side are refused (a guard against hostile publishers).
@@ -33,12 +33,12 @@ class LockstepController(Node):
         self._pending: Dict[Key, dict] = {}
         self._answered: Optional[Key] = None
         self._episode: Optional[int] = None
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, OBSERVATION_QOS)
-        self.create_subscription(Int32MultiArray, "reward", self._on_reward, OBSERVATION_QOS)
+        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROLLER_QOS)
+        self.create_subscription(Int32MultiArray, "reward", self._on_reward, CONTROLLER_QOS)
         self.add_camera_subscriptions(cameras)
         self.want_sim_state = want_sim_state
         if want_sim_state:
-            self.create_subscription(Float64MultiArray, "sim_state", self._on_sim_state, OBSERVATION_QOS)
+            self.create_subscription(Float64MultiArray, "sim_state", self._on_sim_state, CONTROLLER_QOS)
         self.pub_command = self.create_publisher(JointState, "joint_command", COMMAND_QOS)
 
     def add_camera_subscriptions(self, cameras: Sequence[str]) -> None:
@@ -48,7 +48,7 @@ class LockstepController(Node):
                 continue
             self.cameras.append(cam)
             self.create_subscription(Image, f"camera/{cam}/image_raw",
-                                     lambda m, c=cam: self._on_image(c, m), OBSERVATION_QOS)
+                                     lambda m, c=cam: self._on_image(c, m), CONTROLLER_QOS)
 
     # Subclass interface ----------------------------------------------------------------
     def reset_episode(self) -> None:

@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
 from . import convert
-from .qos import COMMAND_QOS, OBSERVATION_QOS
+from .qos import COMMAND_QOS, CONTROLLER_QOS
 
 
 class SimClient:
@@ -26,12 +26,12 @@ class SimClient:
         self.images = {}
         self.rewards = {}
         self.states = {}
-        self.node.create_subscription(JointState, "joint_states", self._on_js, OBSERVATION_QOS)
+        self.node.create_subscription(JointState, "joint_states", self._on_js, CONTROLLER_QOS)
         for cam in cameras:
             self.node.create_subscription(Image, f"camera/{cam}/image_raw",
-                                          lambda m, c=cam: self._on_image(c, m), OBSERVATION_QOS)
-        self.node.create_subscription(Int32MultiArray, "reward", self._on_reward, OBSERVATION_QOS)
-        self.node.create_subscription(Float64MultiArray, "sim_state", self._on_state, OBSERVATION_QOS)
+                                          lambda m, c=cam: self._on_image(c, m), CONTROLLER_QOS)
+        self.node.create_subscription(Int32MultiArray, "reward", self._on_reward, CONTROLLER_QOS)
+        self.node.create_subscription(Float64MultiArray, "sim_state", self._on_state, CONTROLLER_QOS)
         self.pub = self.node.create_publisher(JointState, "joint_command", COMMAND_QOS)
         self.reset_cli = self.node.create_client(Trigger, "reset")
         self.param_cli = self.node.create_client(SetParameters, f"/{sim_node}/set_parameters")

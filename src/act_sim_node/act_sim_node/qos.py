@@ -5,6 +5,15 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 OBSERVATION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: For controllers that answer each observation (policy nodes, SimClient): the same
+#: reliability and durability, but a reader queue deeper than the writers' 1. On a keyless
+#: topic the reader's history is shared by all its writers, so with depth 1 a message from a
+#: second publisher on the same topic (a stray or hostile one) that arrives together with the
+#: sim's - as latched messages do at discovery - can evict the sim's observation before it is
+#: taken, and the lockstep then waits forever for a step it will never see again.
+CONTROLLER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Commands are kept too (so one sent before discovery completes is still delivered), 100
 #: deep so that a burst is not collapsed to its last message (every command gets a verdict)
 #: and a briefly stalled observer (the recorder) can still be re-sent what it missed.
