@@ -3,7 +3,6 @@ malformed or oversized messages are refused without taking a node down."""
 import json
 import pickle
 import subprocess
-import time
 
 import numpy as np
 from sensor_msgs.msg import Image
