@@ -130,6 +130,23 @@ def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, ca
     assert "**Incomplete**: 16 of 24 episodes" in (folder / "results.md").read_text()
 
 
+def test_one_missing_pose_with_an_experiment_record_warns_once(tmp_path, capsys):
+    """The grid check names the missing cell; the per-cell count check does not repeat it."""
+    folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
+    cfg = ExperimentConfig(
+        name="ablation", task="transfer_cube", pose_indices=[0, 1, 2, 3],
+        pose_suite=str(REPO_ROOT / "config/poses/transfer_cube_50.yaml"),
+        compare=["with_encoder", "without_encoder"],
+        arms=[{"name": a, "policy": "act", "checkpoints": {s: f"zoo/{a}_s{s}" for s in (0, 1, 2)}}
+              for a in ("with_encoder", "without_encoder")])
+    (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
+    (folder / "without_encoder/seed1/pose3/episode.json").unlink()
+    assert main(["report", str(folder)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "23 of 24 grid episodes recorded" in err[0] \
+        and "without_encoder/seed1" in err[0], err
+
+
 def test_no_compare_record_with_two_arms_warns(tmp_path, capsys):
     folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES, compare=False)
     results = build_results([folder], warn=print)

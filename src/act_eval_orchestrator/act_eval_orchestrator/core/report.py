@@ -141,7 +141,9 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
             stats.mean_sd([c["stage_reach_rates"][k] for c in per_seed.values()])[0]
             for k in range(N_STAGES)]
         arms[arm] = summary
-    _warn_incomplete(folder, cells, warn)
+    grid = _grid_status(folder, cells, warn)
+    if grid is None or not grid["not_run"]:   # a grid shortfall was already named above
+        _warn_incomplete(folder, cells, warn)
     chosen = _choose_compare(folder, sorted(arms), compare, warn)
     difference = None
     if chosen:
@@ -154,10 +156,12 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
         except ValueError as exc:
             raise ReportError(f"{folder}: {exc}") from None
     return {"experiment": names[0], "task": tasks[0], "compare": chosen, "arms": arms,
-            "difference": difference, "provenance": _provenance(folder, cells, warn)}
+            "difference": difference, "provenance": _provenance(folder, cells, grid, warn)}
 
 
 def _warn_incomplete(folder, cells, warn) -> None:
+    """Warn when arm/seed cells hold different numbers of episodes or different poses (the
+    check for folders without a usable experiment.json, or whose grid is otherwise covered)."""
     counts = {(arm, seed): len(eps) for arm, by_seed in cells.items() for seed, eps in
               by_seed.items()}
     poses = {key: sorted(e["pose_index"] for e in cells[key[0]][key[1]]) for key in counts}
@@ -195,7 +199,7 @@ def _unique(values, what: str, warn) -> Any:
     return distinct[0] if distinct else None
 
 
-def _provenance(folder, cells, warn) -> Dict[str, Any]:
+def _provenance(folder, cells, grid, warn) -> Dict[str, Any]:
     every = [e for by_seed in cells.values() for eps in by_seed.values() for e in eps]
     checkpoints = {arm: {seed: _unique([e.get("checkpoint_sha256") for e in eps],
                                        f"{folder}: {arm}/seed{seed} checkpoint sha256", warn)
@@ -212,7 +216,7 @@ def _provenance(folder, cells, warn) -> Dict[str, Any]:
         "episodes_per_arm_seed": {arm: {seed: len(eps) for seed, eps in by_seed.items()}
                                   for arm, by_seed in cells.items()},
         "n_episodes": len(every),
-        "grid": _grid_status(folder, cells, warn),
+        "grid": grid,
     }
 
 
