@@ -108,10 +108,8 @@ def test_incomplete_grid_warns(tmp_path, capsys):
     assert len(err) == 1 and "incomplete grid" in err[0] and "without_encoder/seed2: 2" in err[0]
 
 
-def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, capsys):
-    """An experiment run seed by seed (act-eval run --seed): the report says what is missing."""
-    folder = make_experiment(tmp_path / "ablation", {arm: {s: n for s, n in by_seed.items() if s < 2}
-                                                     for arm, by_seed in CUBE_SUCCESSES.items()})
+def write_experiment_record(folder):
+    """The experiment.json `act-eval run` writes: two arms x seeds 0-2 x poses 0-3 (24 episodes)."""
     cfg = ExperimentConfig(
         name="ablation", task="transfer_cube", pose_indices=[0, 1, 2, 3],
         pose_suite=str(REPO_ROOT / "config/poses/transfer_cube_50.yaml"),
@@ -119,6 +117,13 @@ def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, ca
         arms=[{"name": a, "policy": "act", "checkpoints": {s: f"zoo/{a}_s{s}" for s in (0, 1, 2)}}
               for a in ("with_encoder", "without_encoder")])
     (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
+
+
+def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, capsys):
+    """An experiment run seed by seed (act-eval run --seed): the report says what is missing."""
+    folder = make_experiment(tmp_path / "ablation", {arm: {s: n for s, n in by_seed.items() if s < 2}
+                                                     for arm, by_seed in CUBE_SUCCESSES.items()})
+    write_experiment_record(folder)
     assert main(["report", str(folder)]) == 0
     err = capsys.readouterr().err
     assert "16 of 24 grid episodes recorded; missing episodes of with_encoder/seed2, " \
@@ -133,13 +138,7 @@ def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, ca
 def test_one_missing_pose_with_an_experiment_record_warns_once(tmp_path, capsys):
     """The grid check names the missing cell; the per-cell count check does not repeat it."""
     folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
-    cfg = ExperimentConfig(
-        name="ablation", task="transfer_cube", pose_indices=[0, 1, 2, 3],
-        pose_suite=str(REPO_ROOT / "config/poses/transfer_cube_50.yaml"),
-        compare=["with_encoder", "without_encoder"],
-        arms=[{"name": a, "policy": "act", "checkpoints": {s: f"zoo/{a}_s{s}" for s in (0, 1, 2)}}
-              for a in ("with_encoder", "without_encoder")])
-    (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
+    write_experiment_record(folder)
     (folder / "without_encoder/seed1/pose3/episode.json").unlink()
     assert main(["report", str(folder)]) == 0
     err = capsys.readouterr().err.strip().splitlines()
