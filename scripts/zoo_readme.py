@@ -63,6 +63,26 @@ def results_section(path: pathlib.Path) -> list[str]:
                 lines.append(f"| {arm} | {seed} | {s['success_rate']:.0%} | {stages} "
                              f"| {s['n_episodes']} | `{(sha or '-')[:12]}` |")
         lines.append("")
+        lines += _difference_lines(block)
+    return lines
+
+
+def _difference_lines(block) -> list:
+    """The paired difference (percentage points) and, when short, the grid's coverage."""
+    lines = []
+    diff, chosen = block.get("difference"), block.get("compare")
+    if diff and chosen:
+        per_seed = ", ".join(f"s{s}: {100 * v:+.1f}" for s, v in diff["per_seed"].items())
+        interval = (f"{100 * diff['ci'][0]:+.1f} to {100 * diff['ci'][1]:+.1f}"
+                    if diff.get("ci") else "none with one seed")
+        lines += [f"Paired by training seed, {chosen[0]} minus {chosen[1]}: "
+                  f"{100 * diff['mean']:+.1f} points over {diff['n_seeds']} seed(s) ({per_seed}); "
+                  f"t {diff['confidence']:.0%} interval: {interval}.", ""]
+    grid = block.get("provenance", {}).get("grid")
+    if grid and grid["not_run"]:
+        cells = ", ".join(f"{a}/seed{s}" for a, s in grid["not_run"])
+        lines += [f"**Incomplete**: {grid['recorded']} of {grid['grid_episodes']} episodes of the "
+                  f"experiment's grid recorded; not run yet: {cells}.", ""]
     return lines
 
 
