@@ -146,6 +146,18 @@ def test_one_missing_pose_with_an_experiment_record_warns_once(tmp_path, capsys)
         and "without_encoder/seed1" in err[0], err
 
 
+def test_a_recorded_compare_arm_without_episodes_gives_no_difference(tmp_path, capsys):
+    """act-eval run --arm A on a fresh folder: the report covers A and says why there is no
+    difference; naming a missing arm with --compare is still an error."""
+    folder = make_experiment(tmp_path / "ablation", {"with_encoder": CUBE_SUCCESSES["with_encoder"]})
+    assert main(["report", str(folder)]) == 0
+    err = capsys.readouterr().err
+    assert "no paired difference yet: compare arm(s) without_encoder have no episodes" in err
+    results = json.loads((folder / "results.json").read_text())["tasks"]["transfer_cube"]
+    assert results["difference"] is None and list(results["arms"]) == ["with_encoder"]
+    assert main(["report", str(folder), "--compare", "with_encoder", "nope"]) == 2
+
+
 def test_no_compare_record_with_two_arms_warns(tmp_path, capsys):
     folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES, compare=False)
     results = build_results([folder], warn=print)

@@ -89,9 +89,17 @@ def _read_compare(experiment_dir: pathlib.Path) -> Optional[List[str]]:
 
 
 def _choose_compare(folder: pathlib.Path, arms: List[str], compare, warn) -> Optional[List[str]]:
+    """The two arms to difference: `compare` as given (an unknown arm is an error), else the
+    experiment record's (an arm with no episodes yet - a run of some arms only - gives a
+    warning and no difference), else the only two arms there are."""
+    recorded = not compare
     compare = list(compare) if compare else _read_compare(folder)
     if compare:
         unknown = [a for a in compare if a not in arms]
+        if recorded and len(compare) == 2 and unknown:
+            warn(f"{folder}: no paired difference yet: compare arm(s) {', '.join(unknown)} "
+                 f"have no episodes")
+            return None
         if len(compare) != 2 or unknown:
             raise ReportError(f"{folder}: compare {compare} must name two of the arms "
                               f"{', '.join(arms)}")
