@@ -16,6 +16,7 @@ import json
 import pathlib
 import sys
 
+from act_eval_orchestrator.core.report import incomplete_note
 from act_policy_node.core.checkpoint import checkpoint_sha256  # the harness's identity hash
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -78,11 +79,9 @@ def _difference_lines(block) -> list:
         lines += [f"Paired by training seed, {chosen[0]} minus {chosen[1]}: "
                   f"{100 * diff['mean']:+.1f} points over {diff['n_seeds']} seed(s) ({per_seed}); "
                   f"t {diff['confidence']:.0%} interval: {interval}.", ""]
-    grid = block.get("provenance", {}).get("grid")
-    if grid and grid["not_run"]:
-        cells = ", ".join(f"{a}/seed{s}" for a, s in grid["not_run"])
-        lines += [f"**Incomplete**: {grid['recorded']} of {grid['grid_episodes']} episodes of the "
-                  f"experiment's grid recorded; not run yet: {cells}.", ""]
+    note = incomplete_note(block.get("provenance", {}).get("grid"))
+    if note:
+        lines += [f"{note}.", ""]
     return lines
 
 

@@ -319,12 +319,20 @@ def render_markdown(results: Dict[str, Any]) -> str:
         lines.append(f"- {r['experiment']} ({task}): experiment hash {p['experiment_hash']}, "
                      f"pose suite {p['pose_suite']} ({p['pose_suite_hash']}), "
                      f"{p['n_episodes']} episodes, code {', '.join(p['code_revisions'])}")
-        grid = p.get("grid")
-        if grid and grid["recorded"] < grid["grid_episodes"]:
-            lines.append(f"- **Incomplete**: {grid['recorded']} of {grid['grid_episodes']} "
-                         f"episodes of the experiment's grid recorded; missing episodes of "
-                         + ", ".join(f"{a}/seed{s}" for a, s in grid["not_run"]))
+        note = incomplete_note(p.get("grid"))
+        if note:
+            lines.append(f"- {note}")
     return "\n".join(lines) + "\n"
+
+
+def incomplete_note(grid: Optional[Dict[str, Any]]) -> Optional[str]:
+    """The markdown sentence naming what a provenance `grid` block lacks; None when complete
+    or unknown (results.md and zoo/README.md both state it)."""
+    if not grid or grid["recorded"] >= grid["grid_episodes"]:
+        return None
+    return (f"**Incomplete**: {grid['recorded']} of {grid['grid_episodes']} episodes of the "
+            f"experiment's grid recorded; missing episodes of "
+            + ", ".join(f"{a}/seed{s}" for a, s in grid["not_run"]))
 
 
 def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
