@@ -9,6 +9,8 @@ from sensor_msgs.msg import Image
 
 from act_sim_node import convert
 from act_sim_node.client import SimClient
+from act_policy_node.lockstep import LockstepController
+from act_sim_node.core.constants import N_JOINTS
 from act_sim_node.qos import OBSERVATION_QOS
 from nodeproc import ROOT, wait_for
 from tiny_policy import train_tiny
@@ -68,6 +70,51 @@ def test_oversized_and_malformed_messages_do_not_take_nodes_down(tmp_path, start
         # The policy still answers the sim's real observations: the episode completes.
         assert client.wait_obs(0, 60, timeout=60) is not None, policy.log()
         assert policy.proc.poll() is None
-        assert "ignored malformed top image" in policy.log(), policy.log()
+        # The hostile sample reaches the policy whenever its writer and the policy's reader
+        # finish matching: usually at once, but a lost first exchange waits for Fast DDS's next
+        # heartbeat (3 s), possibly after the 60-step episode is over. It is reported either way.
+        assert wait_for(lambda: "ignored malformed top image" in policy.log(), 20, client.spin), policy.log()
+        assert policy.proc.poll() is None
     finally:
         client.close()
+
+
+class _RecordingController(LockstepController):
+    """A real LockstepController whose policy only records which steps it was asked."""
+
+    def __init__(self):
+        super().__init__("recording_controller", cameras=["top"])
+        self.asked = []
+
+    def reset_episode(self):
+        pass
+
+    def compute_command(self, episode, step, qpos, images, sim_state):
+        self.asked.append((episode, step, images["top"].shape))
+        return np.zeros(N_JOINTS)
+
+
+def test_a_malformed_observation_is_reported_whatever_its_step_and_fills_nothing(ros_context):
+    node = _RecordingController()
+    try:
+        def observe(step, image=None):
+            img = convert.image_msg(0, step, np.zeros((24, 32, 3), np.uint8)) if image is None else image
+            node._on_image("top", img)
+            node._on_reward(convert.reward_msg(0, step, 0, 4, False))
+            node._on_joint_states(convert.joint_state_msg(0, step, *([np.zeros(N_JOINTS)] * 3)))
+
+        observe(0)
+        assert node.asked == [(0, 0, (24, 32, 3))]
+        late = convert.image_msg(0, 0, np.zeros((24, 32, 3), np.uint8))
+        late.height = 100_000                     # claims a step already answered
+        node._on_image("top", late)
+        assert node.refused_messages == 1
+        torn = convert.image_msg(0, 1, np.zeros((24, 32, 3), np.uint8))
+        torn.data = bytes(10)                     # right size fields, data cut short
+        observe(1, image=torn)
+        assert node.refused_messages == 2
+        assert node.asked == [(0, 0, (24, 32, 3))]  # step 1 still waits for a good image
+        node._on_image("top", convert.image_msg(0, 1, np.zeros((24, 32, 3), np.uint8)))
+        assert node.asked == [(0, 0, (24, 32, 3)), (0, 1, (24, 32, 3))]
+    finally:
+        node.destroy_node()

@@ -33,6 +33,8 @@ class LockstepController(Node):
         self._pending: Dict[Key, dict] = {}
         self._answered: Optional[Key] = None
         self._episode: Optional[int] = None
+        #: How many malformed observation messages were refused (each is also logged).
+        self.refused_messages = 0
         self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROLLER_QOS)
         self.create_subscription(Int32MultiArray, "reward", self._on_reward, CONTROLLER_QOS)
         self.add_camera_subscriptions(cameras)
@@ -71,27 +73,33 @@ class LockstepController(Node):
         return self._pending.setdefault(key, {"images": {}})
 
     def _drop(self, what: str, why: str) -> None:
+        self.refused_messages += 1
         self.get_logger().error(f"ignored malformed {what}: {why}")
 
+    # Malformed messages are refused (and logged) before their stamp is looked at, so a bad
+    # message is reported whatever step it claims, even one that arrives after that step.
     def _on_joint_states(self, msg: JointState) -> None:
-        slot = self._slot(self._key(msg))
+        qpos = np.array(msg.position, dtype=np.float64)
+        if qpos.shape != (N_JOINTS,) or not np.all(np.isfinite(qpos)):
+            return self._drop("joint_states", f"{qpos.size} positions, want {N_JOINTS} finite")
+        key = self._key(msg)
+        slot = self._slot(key)
         if slot is not None:
-            qpos = np.array(msg.position, dtype=np.float64)
-            if qpos.shape != (N_JOINTS,) or not np.all(np.isfinite(qpos)):
-                return self._drop("joint_states", f"{qpos.size} positions, want {N_JOINTS} finite")
             slot["qpos"] = qpos
-            self._try_answer(self._key(msg))
+            self._try_answer(key)
 
     def _on_image(self, camera: str, msg: Image) -> None:
-        slot = self._slot(self._key(msg))
+        if not (0 < msg.height <= MAX_IMAGE_SIDE_PX and 0 < msg.width <= MAX_IMAGE_SIDE_PX):
+            return self._drop(f"{camera} image", f"size {msg.height}x{msg.width}")
+        try:
+            image = convert.image_to_array(msg)
+        except ValueError as exc:  # wrong encoding, or data length not height*step
+            return self._drop(f"{camera} image", str(exc))
+        key = self._key(msg)
+        slot = self._slot(key)
         if slot is not None:
-            if not (0 < msg.height <= MAX_IMAGE_SIDE_PX and 0 < msg.width <= MAX_IMAGE_SIDE_PX):
-                return self._drop(f"{camera} image", f"size {msg.height}x{msg.width}")
-            try:
-                slot["images"][camera] = convert.image_to_array(msg)
-            except ValueError as exc:  # wrong encoding, or data length not height*step
-                return self._drop(f"{camera} image", str(exc))
-            self._try_answer(self._key(msg))
+            slot["images"][camera] = image
+            self._try_answer(key)
 
     def _on_reward(self, msg: Int32MultiArray) -> None:
         r = convert.reward_from_msg(msg)
