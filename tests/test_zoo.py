@@ -41,7 +41,7 @@ def test_zoo_checkpoint_is_what_its_name_says(stem):
 
 
 def test_zoo_experiments_name_zoo_checkpoints():
-    for name in ("encoder_ablation_cpu", "encoder_ablation_demo"):
+    for name in ("encoder_ablation_cpu", "encoder_ablation_cpu_ensemble", "encoder_ablation_demo"):
         exp = yaml.safe_load((ROOT / f"config/experiments/{name}.yaml").read_text())
         stems = [s for arm in exp["arms"] for s in arm["checkpoints"].values()]
         assert len(stems) == 6 and all(NAME.match(s.split("/")[1]) for s in stems), stems
