@@ -16,7 +16,7 @@ import json
 import pathlib
 import sys
 
-from act_eval_orchestrator.core.report import incomplete_note
+from act_eval_orchestrator.core.report import incomplete_note, per_seed_points, signed_points
 from act_policy_node.core.checkpoint import checkpoint_sha256  # the harness's identity hash
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -73,11 +73,11 @@ def _difference_lines(block) -> list:
     lines = []
     diff, chosen = block.get("difference"), block.get("compare")
     if diff and chosen:
-        per_seed = ", ".join(f"s{s}: {100 * v:+.1f}" for s, v in diff["per_seed"].items())
-        interval = (f"{100 * diff['ci'][0]:+.1f} to {100 * diff['ci'][1]:+.1f}"
+        interval = (f"{signed_points(diff['ci'][0])} to {signed_points(diff['ci'][1])}"
                     if diff.get("ci") else "none with one seed")
         lines += [f"Paired by training seed, {chosen[0]} minus {chosen[1]}: "
-                  f"{100 * diff['mean']:+.1f} points over {diff['n_seeds']} seed(s) ({per_seed}); "
+                  f"{signed_points(diff['mean'])} points over {diff['n_seeds']} seed(s) "
+                  f"({per_seed_points(diff)}); "
                   f"t {diff['confidence']:.0%} interval: {interval}.", ""]
     note = incomplete_note(block.get("provenance", {}).get("grid"))
     if note:

@@ -269,6 +269,17 @@ def _pct(value: Optional[float], signed: bool = False) -> str:
     return f"{100 * value:+.1f}" if signed else f"{100 * value:.1f}"
 
 
+def per_seed_points(diff: Dict[str, Any]) -> str:
+    """A paired `difference` block's per-seed values as signed percentage points:
+    "s0: +6.0, s1: +10.0" (results.md and zoo/README.md both show it)."""
+    return ", ".join(f"s{s}: {_pct(d, True)}" for s, d in diff["per_seed"].items())
+
+
+def signed_points(value: Optional[float]) -> str:
+    """A fraction as signed percentage points with one decimal ("+7.3"); "-" for None."""
+    return _pct(value, True)
+
+
 def render_markdown(results: Dict[str, Any]) -> str:
     """results.md: the arms table (like ACT's Table II), then the paired-difference table."""
     tasks = list(results["tasks"])
@@ -301,9 +312,8 @@ def render_markdown(results: Dict[str, Any]) -> str:
         for title, diff, _ in rows:
             ci = diff["ci"]
             ci_text = f"[{_pct(ci[0], True)}, {_pct(ci[1], True)}]" if ci else "-"
-            seeds = ", ".join(f"s{s}: {_pct(d, True)}" for s, d in diff["per_seed"].items())
             lines.append(f"| {title} | {_pct(diff['mean'], True)} | {_pct(diff['sd'])} | "
-                         f"{ci_text} | {diff['n_seeds']} | {seeds} |")
+                         f"{ci_text} | {diff['n_seeds']} | {per_seed_points(diff)} |")
     lines += ["", "## Per seed (success %, then stages 1-4 reached %)", "",
               "| Task | Arm | Seed | Episodes | Success | Stage 1 | Stage 2 | Stage 3 | Stage 4 |",
               "|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
