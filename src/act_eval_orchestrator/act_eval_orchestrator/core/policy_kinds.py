@@ -1,0 +1,163 @@
+"""Policy kinds: what an arm's `policy:` names, in one table.
+
+Each kind says which `act_policy_node` executable serves it, whether its arms need one
+checkpoint per training seed, the ROS parameters (`-p name:=value`) its node gets, what the
+episode record says about its execution, and how the audit re-creates it (`make_repolicy`) to
+re-compute every command. A new kind is one `PolicyKind` entry here plus its node.
+
+The re-policy interface (`RePolicy`), used in closed loop by the audit:
+    cameras: tuple of camera names whose images `act` reads (may be empty);
+    reset(full_state): start an episode from the (n,) float64 mjSTATE_INTEGRATION state of
+        step 0 (the state the sim published on `/sim_state` after its reset);
+    act(step, qpos, images) -> (14,) float64 command for control step `step` (0-based) from
+        the observed qpos (14,) float64 rad and {camera: (H, W, 3) uint8} images.
+
+No rclpy here; torch and MuJoCo are imported only when a re-policy is made.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Dict, Optional, Tuple
+
+import numpy as np
+
+
+def _resolve(path: str, root=None):
+    from .experiment import resolve_path  # lazily: experiment.py derives POLICIES from here
+
+    return resolve_path(path, root)
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyKind:
+    """One kind of policy an experiment arm can name.
+
+    Fields:
+        name: the `policy:` value in experiment configs and `policy` in episode.json.
+        executable: the `act_policy_node` console script serving it (`ros2 run act_policy_node X`).
+        needs_checkpoint: arms of this kind have `checkpoints: {seed: path}` (else `seeds:`).
+        node_params: (arm, seed, task, steps) -> {parameter: value} for the node.
+        execution_record: arm -> the `execution` string episode.json records.
+        make_repolicy: (arm, seed, task, steps, root) -> RePolicy (see the module docstring).
+    """
+
+    name: str
+    executable: str
+    needs_checkpoint: bool
+    node_params: Callable[[Any, int, str, int], Dict[str, object]]
+    execution_record: Callable[[Any], str]
+    make_repolicy: Callable[..., Any]
+
+    def checkpoint(self, arm, seed: int) -> Optional[str]:
+        """The checkpoint path (as written in the config) of (arm, seed); None if none needed."""
+        return arm.checkpoints.get(seed) if self.needs_checkpoint else None
+
+
+# ---------------------------------------------------------------------------------- act
+def _act_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
+    return {"checkpoint": str(_resolve(arm.checkpoints[seed])), "execution": arm.execution,
+            "n_action_steps": int(arm.n_action_steps or 0), "ensemble_k": float(arm.ensemble_k),
+            "device": arm.device, "num_threads": 1}
+
+
+class ActRePolicy:
+    """The ACT checkpoint of (arm, seed) with the arm's execution settings, one inference
+    thread and the arm's device, as the policy node runs it."""
+
+    def __init__(self, checkpoint_path, execution: str, n_action_steps: Optional[int],
+                 ensemble_k: float, device: str = "cpu"):
+        import torch
+
+        from act_policy_node.core.inference import ActPolicy
+
+        torch.set_num_threads(1)  # as the policy node (num_threads 1): bit-identical commands
+        try:
+            from act_policy_node.core.execution import ExecutionConfig
+        except ImportError:   # the policy core before ExecutionConfig: its keyword form
+            self.policy = ActPolicy(checkpoint_path, execution=execution,
+                                    n_action_steps=n_action_steps or None,
+                                    ensemble_k=float(ensemble_k), device=device)
+        else:
+            self.policy = ActPolicy(checkpoint_path, execution=ExecutionConfig(
+                mode=execution, n_action_steps=n_action_steps or None, ensemble_k=float(ensemble_k)),
+                device=device)
+        self.cameras: Tuple[str, ...] = tuple(self.policy.camera_names)
+
+    def reset(self, full_state: np.ndarray) -> None:
+        self.policy.reset()
+
+    def act(self, step: int, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
+        return np.asarray(self.policy.act(qpos, {c: images[c] for c in self.cameras}), np.float64)
+
+
+def _act_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ActRePolicy:
+    return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution, arm.n_action_steps,
+                       arm.ensemble_k, arm.device)
+
+
+# ----------------------------------------------------------------------------- scripted
+def _scripted_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
+    return {"task": task, "episode_length_steps": steps}
+
+
+class ScriptedRePolicy:
+    """The scripted waypoint planner, as `scripted_policy` runs it: planned at step 0 from the
+    objects' pose in the step-0 state, then step k answered with the rollout's joints at k."""
+
+    cameras: Tuple[str, ...] = ()
+
+    def __init__(self, task: str, steps: int):
+        self.task, self.steps = task, int(steps)
+        try:
+            from act_policy_node.core.scripted import ScriptedPolicy
+            from act_sim_node.core.tasks import object_pose_from_state
+        except ImportError:   # before ScriptedPolicy and the task registry: the same planner
+            self._policy = None
+        else:
+            self._policy, self._object_pose = ScriptedPolicy(task, self.steps), object_pose_from_state
+        self._targets = self._ee_sim = None
+
+    def reset(self, full_state: np.ndarray) -> None:
+        state = np.asarray(full_state, np.float64)
+        if self._policy is not None:
+            self._policy.reset(self._object_pose(self.task, state))
+            return
+        from act_sim_node.core.config import SimConfig
+        from act_sim_node.core.demos import scripted_joint_targets
+        from act_sim_node.core.sim import AlohaEESim
+
+        if self._ee_sim is None:
+            self._ee_sim = AlohaEESim(SimConfig(task=self.task, cameras=[]))
+        object_pose = state[1:1 + self._ee_sim.model.nq][16:]  # mjSTATE_INTEGRATION: time, qpos, ...
+        self._targets, _ = scripted_joint_targets(self._ee_sim, self.task, object_pose, self.steps)
+
+    def act(self, step: int, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
+        if self._policy is not None:
+            return np.asarray(self._policy.act(step), np.float64)
+        return np.asarray(self._targets[min(step, len(self._targets) - 1)], np.float64)
+
+
+def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ScriptedRePolicy:
+    return ScriptedRePolicy(task, steps)
+
+
+#: Every policy kind by name.
+POLICY_KINDS: Dict[str, PolicyKind] = {
+    "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution, _act_repolicy),
+    "scripted": PolicyKind("scripted", "scripted_policy", False, _scripted_params,
+                           lambda arm: "scripted", _scripted_repolicy),
+}
+
+
+def policy_kind(name: str) -> PolicyKind:
+    """The PolicyKind called `name`; ValueError naming the known kinds."""
+    try:
+        return POLICY_KINDS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"policy {name!r} is not a known policy kind "
+                         f"({', '.join(POLICY_KINDS)})") from None
+
+
+def policy_names() -> Tuple[str, ...]:
+    """The kinds' names, in table order (experiment configs' `policy:` choices)."""
+    return tuple(POLICY_KINDS)
