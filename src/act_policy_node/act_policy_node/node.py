@@ -3,9 +3,11 @@
     ros2 run act_policy_node policy --ros-args -p checkpoint:=runs/x/best \
         -p execution:=temporal_ensemble -p ensemble_k:=0.01 -p device:=cpu
 
-Parameters: checkpoint (path stem), execution (temporal_ensemble | chunked), n_action_steps
-(chunked; 0 = chunk size), ensemble_k, device (cpu | cuda), num_threads (CPU inference
-threads; 1 keeps results bit-identical to the in-process policy at the same setting).
+Parameters: checkpoint (path stem); execution (chunked | temporal_ensemble), n_action_steps
+(chunked; 0 = chunk size) and ensemble_k - the ExecutionConfig fields, declared with its
+defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
+(cpu | cuda); num_threads (CPU inference threads; 1 keeps results bit-identical to the
+in-process policy at the same setting). A bad checkpoint or setting: one line, exit 2.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
 from act_sim_node.spin import spin_node
 
 from .core.checkpoint import CheckpointError
+from .core.execution import ExecutionConfig
 from .core.inference import ActPolicy
 from .lockstep import LockstepController
 
@@ -22,20 +25,22 @@ class ActPolicyNode(LockstepController):
     def __init__(self):
         super().__init__("act_policy")  # camera subscriptions follow once the checkpoint is read
         checkpoint = self.declare_parameter("checkpoint", "").value
-        execution = self.declare_parameter("execution", "temporal_ensemble").value
-        n_action_steps = int(self.declare_parameter("n_action_steps", 0).value)
-        ensemble_k = float(self.declare_parameter("ensemble_k", 0.01).value)
+        execution = ExecutionConfig.from_ros_params(
+            {name: self.declare_parameter(name, default).value
+             for name, default in ExecutionConfig().to_ros_params().items()})
         device = self.declare_parameter("device", "cpu").value
         threads = int(self.declare_parameter("num_threads", 1).value)
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem)")
         torch.set_num_threads(max(1, threads))
-        self.policy = ActPolicy(checkpoint, execution=execution, n_action_steps=n_action_steps or None,
-                                ensemble_k=ensemble_k, device=device)
+        self.execution = execution
+        self.policy = ActPolicy(checkpoint, execution=execution, device=device)
         self.add_camera_subscriptions(self.policy.camera_names)
         self.get_logger().info(
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
-            f"{self.policy.config.variant}) with {execution}; cameras {self.policy.camera_names}")
+            f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
+            f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
+            f"cameras {self.policy.camera_names}")
 
     def reset_episode(self) -> None:
         self.policy.reset()

@@ -51,7 +51,7 @@ def test_chunk_queue_executes_open_loop_and_requeries():
     q = ChunkQueue(chunk_size=4, n_action_steps=3)
     chunks = [np.arange(8, dtype=float).reshape(4, 2) + 100 * i for i in range(3)]
     actions, used = [], 0
-    for t in range(7):
+    for _t in range(7):
         if q.needs_chunk():
             actions.append(q.step(chunks[used]))
             used += 1
@@ -73,3 +73,54 @@ def test_bad_settings_are_refused():
         make_executor("ensemble", 10)
     with pytest.raises(ValueError, match="chunk must be"):
         TemporalEnsembler(4).step(np.zeros((3, 2)))
+
+
+# ------------------------------------------------------------------------ ExecutionConfig
+def test_execution_config_has_one_default_and_round_trips():
+    from act_policy_node.core.execution import ExecutionConfig
+
+    d = ExecutionConfig()
+    assert (d.mode, d.n_action_steps, d.ensemble_k) == ("chunked", None, 0.01)
+    assert d.to_ros_params() == {"execution": "chunked", "n_action_steps": 0, "ensemble_k": 0.01}
+    assert d.to_record() == {"execution": "chunked", "n_action_steps": None, "ensemble_k": 0.01}
+    for cfg in (d, ExecutionConfig("chunked", 3, 0.5), ExecutionConfig("temporal_ensemble", None, -0.05)):
+        assert ExecutionConfig.from_ros_params(cfg.to_ros_params()) == cfg
+        assert ExecutionConfig.from_record(cfg.to_record()) == cfg
+    assert ExecutionConfig.from_ros_params({}) == d
+    # Episode records written before ExecutionConfig: n_action_steps 0 or an int, k an int.
+    assert ExecutionConfig.from_record({"execution": "chunked", "n_action_steps": 100,
+                                        "ensemble_k": 0}) == ExecutionConfig("chunked", 100, 0.0)
+    assert isinstance(ExecutionConfig(ensemble_k=1).ensemble_k, float)
+    assert isinstance(ExecutionConfig(n_action_steps=np.int64(4)).n_action_steps, int)
+    with pytest.raises(AttributeError):
+        d.mode = "temporal_ensemble"  # frozen
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"mode": "ensemble"}, "execution"), ({"mode": None}, "execution"),
+    ({"n_action_steps": 0}, "n_action_steps"), ({"n_action_steps": -2}, "n_action_steps"),
+    ({"n_action_steps": 2.0}, "n_action_steps"), ({"n_action_steps": True}, "n_action_steps"),
+    ({"mode": "temporal_ensemble", "n_action_steps": 5}, "n_action_steps"),
+    ({"ensemble_k": float("nan")}, "ensemble_k"), ({"ensemble_k": float("inf")}, "ensemble_k"),
+    ({"ensemble_k": "0.01"}, "ensemble_k"), ({"ensemble_k": True}, "ensemble_k"),
+])
+def test_execution_config_refuses_bad_fields_naming_them(kwargs, field):
+    from act_policy_node.core.execution import ExecutionConfig
+
+    with pytest.raises(ValueError, match=field) as err:
+        ExecutionConfig(**kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_make_executor_takes_a_config_and_the_old_form():
+    from act_policy_node.core.execution import ExecutionConfig
+
+    q = make_executor(ExecutionConfig("chunked", 3), chunk_size=4)
+    assert isinstance(q, ChunkQueue) and q.n_action_steps == 3
+    assert make_executor(ExecutionConfig(), 6).n_action_steps == 6
+    e = make_executor(ExecutionConfig("temporal_ensemble", ensemble_k=0.2), 4)
+    assert isinstance(e, TemporalEnsembler) and e.k == 0.2
+    old = make_executor("temporal_ensemble", 4, None, 0.2)  # the old positional form
+    assert isinstance(old, TemporalEnsembler) and old.k == 0.2
+    with pytest.raises(ValueError, match="n_action_steps"):
+        make_executor(ExecutionConfig("chunked", 5), chunk_size=4)

@@ -11,13 +11,92 @@ Two small stateful helpers with the same interface (`reset()`, `needs_chunk(step
   O(chunk * action_dim): for each pending future step a weighted sum, a weight sum and a count
   (a prediction's rank among those for its step is fixed when it is made, because every older
   prediction for that step was made earlier). Equal to the original O(T^2) buffer to ~1e-12.
+
+`ExecutionConfig` is the one description of these settings (one default per field, validated
+once); experiment arms, the policy node's ROS parameters and episode records all convert to
+and from it.
 """
 from __future__ import annotations
 
 import math
-from typing import Optional
+import numbers
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional, Union
 
 import numpy as np
+
+#: Execution modes, in the order the docs list them.
+MODES = ("chunked", "temporal_ensemble")
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """How action chunks become commands: the one home of these settings.
+
+    Fields:
+        mode: "chunked" (query every `n_action_steps` control steps and run that many actions
+            of the chunk open-loop) or "temporal_ensemble" (query every step, average the
+            overlapping predictions for the step).
+        n_action_steps: chunked only: control steps (0.02 s each) executed per query, >= 1;
+            None = the checkpoint's chunk size (checked against it in `make_executor`).
+        ensemble_k: temporal ensembling weight decay, w_i = exp(-k * i) with i = 0 the oldest
+            prediction (any finite real; kept, and recorded, in chunked mode too).
+
+    Raises ValueError naming the field when a value is of the wrong type or out of range.
+    """
+
+    mode: str = "chunked"
+    n_action_steps: Optional[int] = None
+    ensemble_k: float = 0.01
+
+    def __post_init__(self):
+        if not isinstance(self.mode, str) or self.mode not in MODES:
+            raise ValueError(f"execution must be one of {', '.join(MODES)} (got {self.mode!r})")
+        n = self.n_action_steps
+        if n is not None:
+            if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+                raise ValueError(f"n_action_steps must be a positive integer or None (got {n!r})")
+            if self.mode != "chunked":
+                raise ValueError("n_action_steps applies to execution=chunked only "
+                                 "(temporal_ensemble queries every step)")
+            object.__setattr__(self, "n_action_steps", int(n))
+        k = self.ensemble_k
+        if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k):
+            raise ValueError(f"ensemble_k must be a finite number (got {k!r})")
+        object.__setattr__(self, "ensemble_k", float(k))
+
+    # ROS parameters: typed values, n_action_steps 0 for "the chunk size" (no None in ROS).
+    def to_ros_params(self) -> dict:
+        """{"execution": str, "n_action_steps": int (0 = None), "ensemble_k": float}."""
+        return {"execution": self.mode, "n_action_steps": int(self.n_action_steps or 0),
+                "ensemble_k": float(self.ensemble_k)}
+
+    @classmethod
+    def from_ros_params(cls, params: Mapping[str, Any]) -> "ExecutionConfig":
+        """Inverse of `to_ros_params`; missing keys take the defaults, n_action_steps 0 -> None."""
+        d = cls()
+        n = params.get("n_action_steps", 0)
+        return cls(mode=params.get("execution", d.mode),
+                   n_action_steps=None if (n == 0 and not isinstance(n, bool)) else n,
+                   ensemble_k=params.get("ensemble_k", d.ensemble_k))
+
+    # Episode records (episode.json): the same three keys, n_action_steps None when unset.
+    def to_record(self) -> dict:
+        """{"execution": str, "n_action_steps": int or None, "ensemble_k": float}."""
+        return {"execution": self.mode, "n_action_steps": self.n_action_steps,
+                "ensemble_k": self.ensemble_k}
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any]) -> "ExecutionConfig":
+        """From an episode record's `execution`, `n_action_steps`, `ensemble_k` (all required;
+        n_action_steps 0 is read as None, as the policy node's parameter)."""
+        missing = [k for k in ("execution", "n_action_steps", "ensemble_k") if k not in record]
+        if missing:
+            raise ValueError(f"execution record lacks {', '.join(missing)}")
+        n = record["n_action_steps"]
+        return cls(mode=record["execution"],
+                   n_action_steps=None if (n == 0 and not isinstance(n, bool)) else n,
+                   ensemble_k=record["ensemble_k"])
 
 
 class ChunkQueue:
@@ -98,12 +177,16 @@ class TemporalEnsembler:
         return action
 
 
-def make_executor(mode: str, chunk_size: int, n_action_steps: Optional[int] = None, k: float = 0.01):
-    """"chunked" -> ChunkQueue, "temporal_ensemble" -> TemporalEnsembler."""
-    if mode == "chunked":
-        return ChunkQueue(chunk_size, n_action_steps)
-    if mode == "temporal_ensemble":
-        if not math.isfinite(k):
-            raise ValueError(f"ensemble_k must be finite, got {k}")
-        return TemporalEnsembler(chunk_size, k)
-    raise ValueError(f"execution must be 'chunked' or 'temporal_ensemble', got {mode!r}")
+def make_executor(config: Union[ExecutionConfig, str], chunk_size: int,
+                  n_action_steps: Optional[int] = None, k: float = 0.01):
+    """ExecutionConfig (mode "chunked" -> ChunkQueue, "temporal_ensemble" -> TemporalEnsembler)
+    for a model with `chunk_size` actions per chunk.
+
+    The old form `make_executor(mode, chunk_size, n_action_steps, k)` still works (it builds
+    the ExecutionConfig); pass an ExecutionConfig in new code.
+    """
+    if not isinstance(config, ExecutionConfig):
+        config = ExecutionConfig(config, n_action_steps, k)
+    if config.mode == "chunked":
+        return ChunkQueue(chunk_size, config.n_action_steps)
+    return TemporalEnsembler(chunk_size, config.ensemble_k)

@@ -6,14 +6,18 @@ same code. Inference is fp32 with z = 0 for every variant.
 """
 from __future__ import annotations
 
-from typing import Dict, Optional
+from typing import Dict, Union
 
 import numpy as np
 import torch
 
 from .checkpoint import load_checkpoint
-from .execution import make_executor
+from .execution import ExecutionConfig, make_executor
 from .normalization import preprocess_images
+
+_UNSET = object()
+#: The default execution: ExecutionConfig() (chunked, the whole chunk per query).
+DEFAULT_EXECUTION = ExecutionConfig()
 
 
 class ActPolicy:
@@ -21,20 +25,23 @@ class ActPolicy:
 
     Args:
         checkpoint: path of `<stem>` (with `<stem>.safetensors` and `<stem>.json` beside).
-        execution: "temporal_ensemble" (query every step) or "chunked".
-        n_action_steps: chunked only: actions executed per query (default the chunk size).
-        ensemble_k: temporal ensembling weight decay, w_i = exp(-k i), i = 0 oldest.
+        execution: an ExecutionConfig (default: ExecutionConfig(), chunked over the whole
+            chunk). The old keyword form - execution="chunked" | "temporal_ensemble" plus
+            n_action_steps= (0 or None = the chunk size) and ensemble_k= - still works while
+            callers move; with a bare mode string and no ensemble_k, k is 0.01 as before.
         device: "cpu" or "cuda".
+
+    Attributes: `execution_config` (the ExecutionConfig), `execution` (its mode string).
     """
 
-    def __init__(self, checkpoint, execution: str = "temporal_ensemble",
-                 n_action_steps: Optional[int] = None, ensemble_k: float = 0.01, device: str = "cpu"):
+    def __init__(self, checkpoint, execution: Union[ExecutionConfig, str] = DEFAULT_EXECUTION,
+                 n_action_steps=_UNSET, ensemble_k=_UNSET, device: str = "cpu"):
+        self.execution_config = _execution_config(execution, n_action_steps, ensemble_k)
         self.checkpoint = load_checkpoint(checkpoint, device=device)
         self.model, self.config, self.norm = self.checkpoint.model, self.checkpoint.config, self.checkpoint.norm
         self.device = device
-        self.execution = execution
-        self.executor = make_executor(execution, self.config.chunk_size_steps,
-                                      n_action_steps or None, ensemble_k)
+        self.execution = self.execution_config.mode
+        self.executor = make_executor(self.execution_config, self.config.chunk_size_steps)
         self.camera_names = list(self.config.camera_names)
         self.queries = 0
 
@@ -68,3 +75,14 @@ class ActPolicy:
         if self.executor.needs_chunk():
             return self.executor.step(self.predict_chunk(qpos, images))
         return self.executor.step()
+
+
+def _execution_config(execution, n_action_steps, ensemble_k) -> ExecutionConfig:
+    """The ExecutionConfig of ActPolicy's arguments (new form, or the old keyword form)."""
+    if isinstance(execution, ExecutionConfig):
+        if n_action_steps is not _UNSET or ensemble_k is not _UNSET:
+            raise ValueError("pass n_action_steps and ensemble_k inside the ExecutionConfig")
+        return execution
+    n = None if n_action_steps is _UNSET else (n_action_steps or None)
+    k = ExecutionConfig.ensemble_k if ensemble_k is _UNSET else ensemble_k
+    return ExecutionConfig(mode=execution, n_action_steps=n, ensemble_k=k)

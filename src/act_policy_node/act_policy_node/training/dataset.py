@@ -126,7 +126,7 @@ class ChunkDataset(Dataset):
     """Indexed by (episode, start step) -> dict of normalized float32 tensors."""
 
     def __init__(self, store: EpisodeStore, norm: NormStats, cfg: PolicyConfig):
-        for q, a in zip(store.qpos, store.action):
+        for q, a in zip(store.qpos, store.action, strict=True):
             if q.shape[1] != cfg.state_dim or a.shape[1] != cfg.action_dim:
                 raise ValueError(f"dataset dims qpos {q.shape[1]}/action {a.shape[1]} != config "
                                  f"state_dim {cfg.state_dim}/action_dim {cfg.action_dim}")
