@@ -24,6 +24,63 @@ def success_rate(successes: Sequence[bool]) -> float:
     return sum(1 for s in values if s) / len(values)
 
 
+def _z(confidence: float) -> float:
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    return float(scipy_stats.norm.ppf((1.0 + confidence) / 2.0))
+
+
+def _check_counts(successes: int, n: int) -> None:
+    if isinstance(successes, bool) or isinstance(n, bool) or int(successes) != successes \
+            or int(n) != n or n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"need integer counts 0 <= successes <= n, n >= 1; got {successes}/{n}")
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> Tuple[float, float]:
+    """Wilson score interval for a binomial proportion (k successes of n episodes).
+
+    With p = k/n and z = Phi^-1((1+c)/2):
+        centre = (k + z^2/2) / (n + z^2),
+        half   = z * sqrt(n) / (n + z^2) * sqrt(p (1 - p) + z^2 / (4 n)).
+    Stays inside [0, 1] and is not degenerate at k = 0 or k = n (unlike the Wald interval).
+    Returns (low, high) as fractions. Raises ValueError for counts outside 0 <= k <= n, n >= 1.
+    """
+    _check_counts(successes, n)
+    z = _z(confidence)
+    p = successes / n
+    centre = (successes + z * z / 2.0) / (n + z * z)
+    half = z * math.sqrt(n) / (n + z * z) * math.sqrt(p * (1.0 - p) + z * z / (4.0 * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def clopper_pearson_interval(successes: int, n: int,
+                             confidence: float = 0.95) -> Tuple[float, float]:
+    """Exact (Clopper-Pearson) interval: with a = 1 - c,
+        low  = Beta^-1(a/2; k, n - k + 1)      (0 when k = 0),
+        high = Beta^-1(1 - a/2; k + 1, n - k)  (1 when k = n).
+    Coverage is at least c for every true proportion (conservative). Returns (low, high).
+    """
+    _check_counts(successes, n)
+    _z(confidence)
+    alpha = 1.0 - confidence
+    k = int(successes)
+    low = 0.0 if k == 0 else float(scipy_stats.beta.ppf(alpha / 2.0, k, n - k + 1))
+    high = 1.0 if k == n else float(scipy_stats.beta.ppf(1.0 - alpha / 2.0, k + 1, n - k))
+    return low, high
+
+
+def proportion_summary(outcomes: Sequence[bool], confidence: float = 0.95) -> Dict[str, Any]:
+    """One cell's rate with both intervals: (n,) bools -> {successes, n, rate,
+    wilson [low, high], clopper_pearson [low, high]} (fractions). Raises ValueError if empty."""
+    values = [bool(v) for v in outcomes]
+    if not values:
+        raise ValueError("proportion_summary: no episodes")
+    k, n = sum(values), len(values)
+    return {"successes": k, "n": n, "rate": k / n,
+            "wilson": list(wilson_interval(k, n, confidence)),
+            "clopper_pearson": list(clopper_pearson_interval(k, n, confidence))}
+
+
 def mean_sd(values: Sequence[float]) -> Tuple[float, Optional[float]]:
     """(mean, sample SD with ddof=1); SD is None for a single value. Raises ValueError if empty."""
     data = [float(v) for v in values]
