@@ -7,11 +7,11 @@ import subprocess
 import numpy as np
 from sensor_msgs.msg import Image
 
-from act_sim_node import convert
+from act_sim_node.contract import messages as convert
 from act_sim_node.client import SimClient
 from act_policy_node.lockstep import LockstepController
 from act_sim_node.core.constants import N_JOINTS
-from act_sim_node.qos import OBSERVATION_QOS
+from act_sim_node.contract.qos import OBSERVATION_QOS
 from nodeproc import ROOT, wait_for
 from tiny_policy import train_tiny
 

@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from act_sim_node import convert
+from act_sim_node.contract import messages as convert
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.constants import JOINT_NAMES
 from act_sim_node.core.sim import AlohaSim
@@ -78,7 +78,10 @@ def test_malformed_commands_and_bad_poses_are_refused_and_change_nothing(sim):
     for bad in bad_commands:
         client.send(**bad)
     assert not wait_for(lambda: (0, 1) in client.joint_states, 1.5, client.spin)
-    assert wait_for(lambda: proc.log().count("command rejected") >= len(bad_commands), 5, client.spin), proc.log()
+    # Each kind is logged once (then at 10, 100, ...), with its count.
+    kinds = ("positions: joint command needs 14 values", "not awaited", "unparsable key")
+    assert wait_for(lambda: all(f"command rejected: {k}" in proc.log() for k in kinds), 5, client.spin), proc.log()
+    assert proc.log().count("command rejected") == len(kinds), proc.log()
 
     # A bad pose is refused at the parameter, and the next reset uses the old setting.
     result = client.set_pose([0.5, 0.5, 0.05, 1, 0, 0, 0])

@@ -9,30 +9,43 @@ from __future__ import annotations
 import hashlib
 import time
 from collections import defaultdict
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
-from act_sim_node import convert
-from act_sim_node.qos import RECORDER_QOS
+from act_sim_node.contract import messages, stamps
+from act_sim_node.contract.drops import DropLog
+from act_sim_node.contract.qos import RECORDER_QOS
+from act_sim_node.contract.spin import guard
+
+#: Episodes kept at once; a message of a new episode beyond them evicts the largest kept id
+#: (or is dropped when it is itself the largest), so foreign episode ids cannot grow memory.
+MAX_EPISODES_KEPT = 3
 
 
 class EpisodeRecorder(Node):
     """Records joint states, images, rewards, sim states and commands, per episode.
 
+    Messages whose (episode, step) does not parse (frame id, stamp, or the first values of
+    `reward` - exactly 5 - and `sim_state`), that cannot be deserialized, whose step is beyond
+    `max_step` or whose episode is beyond the MAX_EPISODES_KEPT kept ones are dropped: counted
+    per kind in `drops.counts` and logged once per kind (and at 10, 100, ...).
+
     Args:
         cameras: camera topics to record.
         image_mode: "all", "every_k" (frames of steps divisible by `every_k`) or "none";
             a sha256 of every frame's pixel data is kept in all modes.
+        max_step: largest step recorded (the episode length in steps); None = no limit.
     """
 
     def __init__(self, cameras: Sequence[str], image_mode: str = "all", every_k: int = 1,
-                 name: str = "act_eval_recorder", context=None):
+                 name: str = "act_eval_recorder", context=None, max_step: Optional[int] = None):
         super().__init__(name, context=context)
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
+        self.max_step = stamps.MAX_STEP if max_step is None else int(max_step)
         self.messages: Dict[int, List[tuple]] = defaultdict(list)
         self.rewards: Dict[int, Dict[int, dict]] = defaultdict(dict)
         self.frame_sha256: Dict[int, Dict[str, Dict[int, str]]] = defaultdict(lambda: defaultdict(dict))
@@ -40,54 +53,68 @@ class EpisodeRecorder(Node):
         self.seen: Dict[int, Dict[str, set]] = defaultdict(lambda: defaultdict(set))
         self.subscriptions_by_topic = {}
         self.last_activity = time.monotonic()
-        self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", RECORDER_QOS, self._header_key)
-        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", RECORDER_QOS, self._header_key)
-        self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", RECORDER_QOS, self._reward_key)
-        self._sub("sim_state", Float64MultiArray, "std_msgs/msg/Float64MultiArray", RECORDER_QOS,
-                  lambda m: (int(m.data[0]), int(m.data[1])))
+        #: Dropped messages per kind ("malformed /reward", "foreign episode", ...).
+        self.drops = DropLog(self.get_logger().warn, "recorder ignored")
+        self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", messages.header_key)
+        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", messages.header_key)
+        self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", _reward_key, self._keep_reward)
+        self._sub("sim_state", Float64MultiArray, "std_msgs/msg/Float64MultiArray",
+                  lambda m: stamps.key_from_values(m.data))
         for cam in cameras:
-            self._sub(f"camera/{cam}/image_raw", Image, "sensor_msgs/msg/Image", RECORDER_QOS,
-                      lambda m, c=cam: self._image_key(c, m))
+            self._sub(f"camera/{cam}/image_raw", Image, "sensor_msgs/msg/Image", messages.header_key,
+                      lambda m, e, k, c=cam: self._keep_image(c, m, e, k))
 
-    def _sub(self, topic, pytype, typename, qos, key_fn):
+    def _sub(self, topic, pytype, typename, key_fn, keep_fn=None):
+        """Subscribe raw; `key_fn(msg)` -> (episode, step) or None (total); `keep_fn(msg, episode,
+        step)` -> whether to keep the bytes (after storing what it needs)."""
         resolved = self.resolve_topic_name(topic)
 
         def callback(data: bytes):
-            msg = deserialize_message(data, pytype)
+            try:
+                msg = deserialize_message(data, pytype)
+            except Exception as exc:  # bytes from a foreign raw writer
+                return self.drops.drop(f"undecodable {resolved}", f"{type(exc).__name__}")
             key = key_fn(msg)
             if key is None:
+                return self.drops.drop(f"malformed {resolved}", "no valid (episode, step)")
+            episode, step = key
+            if step > self.max_step:
+                return self.drops.drop("step beyond the episode", f"{resolved} step {step} > {self.max_step}")
+            if not self._admit(episode):
                 return
-            episode, step, keep = key if len(key) == 3 else (key[0], key[1], True)
             self.last_activity = time.monotonic()
             self.seen[episode][resolved].add(step)
-            if keep:
+            if keep_fn is None or keep_fn(msg, episode, step):
                 self.messages[episode].append((resolved, typename, time.time_ns(), data))
 
-        self.subscriptions_by_topic[resolved] = self.create_subscription(pytype, topic, callback, qos, raw=True)
+        self.subscriptions_by_topic[resolved] = self.create_subscription(
+            pytype, topic, guard(callback, self.drops, f"internal error ({resolved})"), RECORDER_QOS, raw=True)
+
+    def _admit(self, episode: int) -> bool:
+        """Whether `episode` is kept: one already kept, or a new one within MAX_EPISODES_KEPT."""
+        kept = set(self.seen)
+        if episode in kept or len(kept) < MAX_EPISODES_KEPT:
+            return True
+        largest = max(kept)
+        if episode > largest:
+            self.drops.drop("foreign episode", f"episode {episode} while keeping {sorted(kept)}")
+            return False
+        self.drops.drop("foreign episode", f"episode {largest} evicted by episode {episode}")
+        for store in (self.messages, self.rewards, self.frame_sha256, self.seen):
+            store.pop(largest, None)
+        return True
 
     def connected(self) -> bool:
         """Every recorded topic has a matched publisher (so nothing is missed from the start)."""
         return all(sub.get_publisher_count() > 0 for sub in self.subscriptions_by_topic.values())
 
-    @staticmethod
-    def _header_key(msg):
-        episode = convert.episode_from_frame_id(msg.header.frame_id)
-        step = convert.step_for_stamp(msg.header.stamp)
-        return None if episode is None or step is None else (episode, step)
+    def _keep_reward(self, msg, episode: int, step: int) -> bool:
+        self.rewards[episode][step] = messages.reward_from_msg(msg)
+        return True
 
-    def _reward_key(self, msg):
-        r = convert.reward_from_msg(msg)
-        self.rewards[r["episode"]][r["step"]] = r
-        return r["episode"], r["step"]
-
-    def _image_key(self, camera, msg):
-        key = self._header_key(msg)
-        if key is None:
-            return None
-        episode, step = key
+    def _keep_image(self, camera: str, msg, episode: int, step: int) -> bool:
         self.frame_sha256[episode][camera][step] = hashlib.sha256(bytes(msg.data)).hexdigest()
-        keep = self.image_mode == "all" or (self.image_mode == "every_k" and step % self.every_k == 0)
-        return episode, step, keep
+        return self.image_mode == "all" or (self.image_mode == "every_k" and step % self.every_k == 0)
 
     def missing(self, episode: int, steps: int) -> Dict[str, list]:
         """topic -> steps not yet seen (observations 0..steps, commands 0..steps-1)."""
@@ -120,3 +147,8 @@ class EpisodeRecorder(Node):
         for store in (self.messages, self.rewards, self.frame_sha256, self.seen):
             for old in [e for e in list(store) if e < episode]:
                 store.pop(old, None)
+
+
+def _reward_key(msg):
+    reward = stamps.reward_from_values(msg.data)
+    return None if reward is None else (reward["episode"], reward["step"])

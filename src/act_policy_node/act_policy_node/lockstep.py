@@ -1,13 +1,34 @@
 """LockstepController: the ROS side every policy node shares (contract: docs/interfaces.md).
 
-It assembles each observation from its topics - `joint_states`, `reward` and every camera a
-policy needs, all with the same (episode, step) - and once complete, and not yet answered,
-calls `compute_command(episode, step, qpos, images)` and publishes the command with the
-observation's stamp and frame_id. A new episode id triggers `reset_episode()` first. The
-final observation (`done`) is not answered.
+It assembles each observation from its topics - `joint_states`, `reward`, every camera a
+policy needs and (if wanted) `sim_state`, all with the same (episode, step) - and once
+complete, and not yet answered, calls `compute_command(episode, step, qpos, images, sim_state)`
+and publishes the command with the observation's stamp and frame_id. Step 0 of an episode (or
+a change of episode) triggers `reset_episode()` first. The final observation (`done`) is not
+answered.
+
+No message can end or wedge it:
+
+- Malformed messages (see `contract.messages`) are dropped before their key is looked at.
+- The episode rule: once it follows episode E (last answered step a), it collects only
+  (E, a+1 .. a+PENDING_WINDOW_STEPS) and (E+1, 0) - the next episode after a reset. Every
+  other key is dropped as foreign/stale/beyond the window, but the few smallest of them
+  (MAX_OUTSIDE_KEYS) are kept aside: if one of them becomes complete and the followed episode
+  then gets no message for RESYNC_AFTER_S, the controller follows that one instead (the sim
+  never repeats an observation, so a stream that went quiet was not the sim's, or the sim was
+  restarted). Before its first answer it follows the first complete observation at once
+  (joining a sim that is already at episode N, step k).
+- Pending state is thus bounded: at most PENDING_WINDOW_STEPS + 1 + MAX_OUTSIDE_KEYS keys.
+- A failing `compute_command` / `reset_episode` is logged (the first with its traceback) and
+  counted; that step stays unanswered, so the sim waits and the orchestrator's no-progress
+  watchdog restarts the run, while a failure caused by a hostile message does not end the node.
+
+Every drop is counted per kind in `drops.counts` and logged once per kind (and at 10, 100, ...).
 """
 from __future__ import annotations
 
+import time
+import traceback
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
@@ -15,13 +36,25 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
-from act_sim_node import convert
-from act_sim_node.core.constants import N_JOINTS
-from act_sim_node.qos import COMMAND_QOS, CONTROLLER_QOS
+from act_sim_node.contract import messages
+from act_sim_node.contract.drops import DropLog
+from act_sim_node.contract.qos import COMMAND_QOS, CONTROLLER_QOS
+from act_sim_node.contract.spin import guard
 
 Key = Tuple[int, int]
 #: Images larger than this on either side are refused (a guard against hostile publishers).
-MAX_IMAGE_SIDE_PX = 4096
+MAX_IMAGE_SIDE_PX = messages.MAX_IMAGE_SIDE_PX
+#: Steps of the followed episode after the last answered one whose messages are collected.
+PENDING_WINDOW_STEPS = 4
+#: Keys outside the episode rule kept aside as resync candidates (the largest goes first).
+MAX_OUTSIDE_KEYS = 4
+#: Quiet time of the followed episode, seconds, after which a complete observation kept aside
+#: is followed instead.
+RESYNC_AFTER_S = 1.0
+
+
+def _new_slot() -> dict:
+    return {"images": {}}
 
 
 class LockstepController(Node):
@@ -30,18 +63,29 @@ class LockstepController(Node):
     def __init__(self, name: str, cameras: Sequence[str] = (), want_sim_state: bool = False):
         super().__init__(name)
         self.cameras = []
-        self._pending: Dict[Key, dict] = {}
-        self._answered: Optional[Key] = None
-        self._episode: Optional[int] = None
-        #: How many malformed observation messages were refused (each is also logged).
-        self.refused_messages = 0
-        self.create_subscription(JointState, "joint_states", self._on_joint_states, CONTROLLER_QOS)
-        self.create_subscription(Int32MultiArray, "reward", self._on_reward, CONTROLLER_QOS)
-        self.add_camera_subscriptions(cameras)
+        self._pending: Dict[Key, dict] = {}   # keys the episode rule accepts
+        self._outside: Dict[Key, dict] = {}   # other keys, kept aside (at most MAX_OUTSIDE_KEYS)
+        self._answered: Optional[Key] = None  # last key answered (or seen done) ...
+        self._episode: Optional[int] = None   # ... in the followed episode
+        self._progress_at = time.monotonic()  # last message accepted or observation answered
+        #: Dropped messages per kind ("malformed reward", "foreign episode", ...).
+        self.drops = DropLog(self.get_logger().error, "ignored")
+        #: Failures of compute_command / reset_episode ("policy failed").
+        self.failures = DropLog(self.get_logger().error, "episode step unanswered:")
+        #: How many resyncs to an observation kept aside happened (each is logged).
+        self.resyncs = 0
         self.want_sim_state = want_sim_state
+        self._subscribe(JointState, "joint_states", self._on_joint_states)
+        self._subscribe(Int32MultiArray, "reward", self._on_reward)
+        self.add_camera_subscriptions(cameras)
         if want_sim_state:
-            self.create_subscription(Float64MultiArray, "sim_state", self._on_sim_state, CONTROLLER_QOS)
+            self._subscribe(Float64MultiArray, "sim_state", self._on_sim_state)
         self.pub_command = self.create_publisher(JointState, "joint_command", COMMAND_QOS)
+        self.create_timer(RESYNC_AFTER_S / 4, guard(self._resync_if_quiet, self.drops, "internal error (resync)"))
+
+    def _subscribe(self, msg_type, topic: str, callback) -> None:
+        self.create_subscription(msg_type, topic, guard(callback, self.drops, f"internal error ({topic})"),
+                                 CONTROLLER_QOS)
 
     def add_camera_subscriptions(self, cameras: Sequence[str]) -> None:
         """Also wait for these cameras' images before answering a step."""
@@ -49,8 +93,12 @@ class LockstepController(Node):
             if cam in self.cameras:
                 continue
             self.cameras.append(cam)
-            self.create_subscription(Image, f"camera/{cam}/image_raw",
-                                     lambda m, c=cam: self._on_image(c, m), CONTROLLER_QOS)
+            self._subscribe(Image, f"camera/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m))
+
+    @property
+    def refused_messages(self) -> int:
+        """How many malformed observation messages were dropped (each kind is also logged)."""
+        return sum(n for kind, n in self.drops.counts.items() if kind.startswith("malformed"))
 
     # Subclass interface ----------------------------------------------------------------
     def reset_episode(self) -> None:
@@ -63,79 +111,145 @@ class LockstepController(Node):
     # Assembly ----------------------------------------------------------------------------
     @staticmethod
     def _key(msg) -> Optional[Key]:
-        episode = convert.episode_from_frame_id(msg.header.frame_id)
-        step = convert.step_for_stamp(msg.header.stamp)
-        return None if episode is None or step is None else (episode, step)
+        return messages.header_key(msg)
 
-    def _slot(self, key: Optional[Key]) -> Optional[dict]:
-        if key is None or (self._answered is not None and key <= self._answered):
-            return None  # malformed, or already answered / older
-        return self._pending.setdefault(key, {"images": {}})
+    def _accepts(self, key: Key) -> bool:
+        """The episode rule (module docstring); nothing before the first answer."""
+        if self._episode is None:
+            return False
+        episode, step = key
+        if episode == self._episode:
+            last = self._answered[1]
+            return last < step <= last + PENDING_WINDOW_STEPS
+        return episode == self._episode + 1 and step == 0
 
-    def _drop(self, what: str, why: str) -> None:
-        self.refused_messages += 1
-        self.get_logger().error(f"ignored malformed {what}: {why}")
+    def _outside_kind(self, key: Key) -> str:
+        episode, step = key
+        if episode == self._episode:
+            return "stale step" if step <= self._answered[1] else "step beyond the window"
+        if episode == self._episode + 1:
+            return "next episode not at step 0"
+        return "foreign episode"
+
+    def _slot(self, key: Optional[Key], topic: str) -> Optional[dict]:
+        """The slot collecting `key`'s messages, or None when the message is dropped."""
+        if key is None:
+            self.drops.drop(f"malformed {topic}", "frame_id / stamp is no (episode, step)")
+            return None
+        if key in self._pending or self._accepts(key):
+            self._progress_at = time.monotonic()
+            return self._pending.setdefault(key, _new_slot())
+        if self._episode is not None:
+            self.drops.drop(self._outside_kind(key), f"{topic} of episode {key[0]} step {key[1]} while "
+                            f"following episode {self._answered[0]} after step {self._answered[1]}")
+        if key in self._outside:
+            return self._outside[key]
+        if len(self._outside) >= MAX_OUTSIDE_KEYS:
+            largest = max(self._outside)
+            if key > largest:
+                return None
+            del self._outside[largest]
+        return self._outside.setdefault(key, _new_slot())
 
     # Malformed messages are refused (and logged) before their stamp is looked at, so a bad
     # message is reported whatever step it claims, even one that arrives after that step.
     def _on_joint_states(self, msg: JointState) -> None:
-        qpos = np.array(msg.position, dtype=np.float64)
-        if qpos.shape != (N_JOINTS,) or not np.all(np.isfinite(qpos)):
-            return self._drop("joint_states", f"{qpos.size} positions, want {N_JOINTS} finite")
-        key = self._key(msg)
-        slot = self._slot(key)
-        if slot is not None:
-            slot["qpos"] = qpos
-            self._try_answer(key)
+        try:
+            qpos = messages.joint_positions_from_msg(msg)
+        except messages.MalformedMessage as exc:
+            return self.drops.drop("malformed joint_states", str(exc))
+        self._fill(self._key(msg), "joint_states", "qpos", qpos)
 
     def _on_image(self, camera: str, msg: Image) -> None:
-        if not (0 < msg.height <= MAX_IMAGE_SIDE_PX and 0 < msg.width <= MAX_IMAGE_SIDE_PX):
-            return self._drop(f"{camera} image", f"size {msg.height}x{msg.width}")
         try:
-            image = convert.image_to_array(msg)
-        except ValueError as exc:  # wrong encoding, or data length not height*step
-            return self._drop(f"{camera} image", str(exc))
-        key = self._key(msg)
-        slot = self._slot(key)
-        if slot is not None:
-            slot["images"][camera] = image
-            self._try_answer(key)
+            image = messages.image_to_array(msg)
+        except messages.MalformedMessage as exc:  # size, encoding, or data length not height*step
+            return self.drops.drop(f"malformed {camera} image", str(exc))
+        self._fill(self._key(msg), f"{camera} image", ("images", camera), image)
 
     def _on_reward(self, msg: Int32MultiArray) -> None:
-        r = convert.reward_from_msg(msg)
-        key = (r["episode"], r["step"])
-        slot = self._slot(key)
-        if slot is not None:
-            slot["done"] = bool(r["done"])
-            self._try_answer(key)
+        try:
+            reward = messages.reward_from_msg(msg)
+        except messages.MalformedMessage as exc:
+            return self.drops.drop("malformed reward", str(exc))
+        self._fill((reward["episode"], reward["step"]), "reward", "done", bool(reward["done"]))
 
     def _on_sim_state(self, msg: Float64MultiArray) -> None:
-        key = (int(msg.data[0]), int(msg.data[1]))
-        slot = self._slot(key)
-        if slot is not None:
-            slot["sim_state"] = np.array(msg.data[2:], dtype=np.float64)
-            self._try_answer(key)
+        try:
+            key, state = messages.sim_state_from_msg(msg)
+        except messages.MalformedMessage as exc:
+            return self.drops.drop("malformed sim_state", str(exc))
+        self._fill(key, "sim_state", "sim_state", state)
 
-    def _try_answer(self, key: Key) -> None:
-        slot = self._pending.get(key)
-        if slot is None or "qpos" not in slot or "done" not in slot:
+    def _fill(self, key: Optional[Key], topic: str, field, value) -> None:
+        slot = self._slot(key, topic)
+        if slot is None:
             return
-        if any(c not in slot["images"] for c in self.cameras):
+        if isinstance(field, tuple):
+            slot[field[0]][field[1]] = value
+        else:
+            slot[field] = value
+        if not self._complete(slot):
             return
-        if self.want_sim_state and "sim_state" not in slot:
-            return
+        if key in self._pending:
+            self._answer(key)
+        elif self._episode is None:
+            self._adopt(key)  # the first complete observation: join the sim where it is
+        else:
+            slot["completed_at"] = time.monotonic()
+
+    def _complete(self, slot: dict) -> bool:
+        return ("qpos" in slot and "done" in slot and all(c in slot["images"] for c in self.cameras)
+                and (not self.want_sim_state or "sim_state" in slot))
+
+    # Resync --------------------------------------------------------------------------------
+    def _resync_if_quiet(self) -> None:
+        """Follow the smallest complete key kept aside once the followed episode was quiet for
+        RESYNC_AFTER_S after that key completed."""
+        now = time.monotonic()
+        ready = [k for k, s in self._outside.items() if "completed_at" in s
+                 and now - max(s["completed_at"], self._progress_at) >= RESYNC_AFTER_S]
+        if ready:
+            key = min(ready)
+            self.resyncs += 1
+            self.get_logger().warn(
+                f"no observation of episode {self._answered[0]} after step {self._answered[1]} for "
+                f"{RESYNC_AFTER_S} s; following episode {key[0]} step {key[1]} instead (resync {self.resyncs})")
+            self._adopt(key)
+
+    def _adopt(self, key: Key) -> None:
+        self._pending[key] = self._outside.pop(key)
+        self._answer(key, adopted=True)
+
+    # Answer ----------------------------------------------------------------------------------
+    def _answer(self, key: Key, adopted: bool = False) -> None:
+        slot = self._pending.pop(key)
         episode, step = key
-        # Everything older is moot now.
-        self._pending = {k: v for k, v in self._pending.items() if k > key}
-        self._answered = key
+        new_episode = episode != self._episode or step == 0
+        self._episode, self._answered = episode, key
+        self._progress_at = time.monotonic()
+        # Everything the rule no longer accepts is moot now; after an answer through the rule
+        # the followed stream is alive, so complete observations kept aside are superseded.
+        self._pending = {k: v for k, v in self._pending.items() if self._accepts(k)}
+        for k in [k for k, s in self._outside.items() if k == key or (not adopted and "completed_at" in s)]:
+            del self._outside[k]
         if slot["done"]:
             return
-        if episode != self._episode:
-            self._episode = episode
-            self.reset_episode()
         try:
+            if new_episode:
+                self.reset_episode()
             command = self.compute_command(episode, step, slot["qpos"], slot["images"], slot.get("sim_state"))
-        except Exception as exc:  # a policy failure must be visible, not a silent hang
-            self.get_logger().error(f"episode {episode} step {step}: policy failed: {exc}")
-            raise
-        self.pub_command.publish(convert.command_msg(episode, step, command))
+        except Exception as exc:  # visible (log + counter), and the step stays unanswered
+            if not self.failures.counts:
+                self.get_logger().error(f"policy failed at episode {episode} step {step}:\n"
+                                        f"{traceback.format_exc()}")
+            self.failures.drop("policy failed", f"episode {episode} step {step}: {type(exc).__name__}: "
+                               f"{' '.join(str(exc).split())}")
+            return
+        self.pub_command.publish(messages.command_msg(episode, step, command))
+
+    def close(self) -> None:
+        """Log what was dropped (spin_node calls this on shutdown)."""
+        if self.drops.counts or self.failures.counts or self.resyncs:
+            self.get_logger().info(f"dropped: {self.drops.summary()}; failures: {self.failures.summary()}; "
+                                   f"resyncs: {self.resyncs}")

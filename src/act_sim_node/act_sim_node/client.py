@@ -2,11 +2,11 @@
 
 Used by the tests, the demo and (later) the orchestrator. It keeps every observation it
 receives keyed by (episode, step), sets the pose parameter, calls reset and sends commands
-that echo the observation's stamp and frame_id (docs/interfaces.md).
+that echo the observation's stamp and frame_id (docs/interfaces.md). Messages whose key does
+not parse, or that break the contract, are not kept; `malformed` counts them per topic.
 """
 import time
 
-import numpy as np
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -15,8 +15,8 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
-from . import convert
-from .qos import COMMAND_QOS, CONTROLLER_QOS
+from .contract import messages as convert
+from .contract.qos import COMMAND_QOS, CONTROLLER_QOS
 
 
 class SimClient:
@@ -26,6 +26,7 @@ class SimClient:
         self.images = {}
         self.rewards = {}
         self.states = {}
+        self.malformed = {}
         self.node.create_subscription(JointState, "joint_states", self._on_js, CONTROLLER_QOS)
         for cam in cameras:
             self.node.create_subscription(Image, f"camera/{cam}/image_raw",
@@ -38,20 +39,37 @@ class SimClient:
 
     @staticmethod
     def key(msg):
-        return convert.episode_from_frame_id(msg.header.frame_id), convert.step_for_stamp(msg.header.stamp)
+        """(episode, step) of a stamped message, or None."""
+        return convert.header_key(msg)
+
+    def _bad(self, topic):
+        self.malformed[topic] = self.malformed.get(topic, 0) + 1
 
     def _on_js(self, msg):
-        self.joint_states[self.key(msg)] = msg
+        key = self.key(msg)
+        if key is None:
+            return self._bad("joint_states")
+        self.joint_states[key] = msg
 
     def _on_image(self, cam, msg):
-        self.images[(cam,) + self.key(msg)] = msg
+        key = self.key(msg)
+        if key is None:
+            return self._bad(f"camera/{cam}/image_raw")
+        self.images[(cam,) + key] = msg
 
     def _on_reward(self, msg):
-        r = convert.reward_from_msg(msg)
+        try:
+            r = convert.reward_from_msg(msg)
+        except convert.MalformedMessage:
+            return self._bad("reward")
         self.rewards[(r["episode"], r["step"])] = r
 
     def _on_state(self, msg):
-        self.states[(int(msg.data[0]), int(msg.data[1]))] = np.array(msg.data[2:])
+        try:
+            key, state = convert.sim_state_from_msg(msg)
+        except convert.MalformedMessage:
+            return self._bad("sim_state")
+        self.states[key] = state
 
     def spin(self, seconds=0.05):
         rclpy.spin_once(self.node, timeout_sec=seconds)

@@ -4,7 +4,8 @@
 
 After publishing the observation of step k it waits for the joint command of step k (same
 stamp and frame_id), applies it, steps 0.02 s and publishes step k+1. It never steps without
-a command and rejects stale, malformed or late commands with a logged error.
+a command and rejects stale, malformed or late commands: each is counted per kind and logged
+(the first of each kind and every power of ten, with the count); no message can raise here.
 """
 from __future__ import annotations
 
@@ -20,9 +21,10 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
-from . import convert
-from .spin import spin_node
-from .qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
+from .contract import messages as convert
+from .contract.drops import DropLog
+from .contract.qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
+from .contract.spin import guard, spin_node
 from .core.config import ConfigError, SimConfig, load_sim_config
 from .core.constants import JOINT_NAMES
 from .core.poses import PoseError, sample_initial_pose, validate_initial_pose
@@ -58,14 +60,18 @@ class SimNode(Node):
 
         self.sim = AlohaSim(self.config)
         self.episode = -1
-        self.rejected_commands = 0
+        #: Rejected commands per kind ("unparsable key", "not awaited", "finished", "names",
+        #: "positions", "internal"), logged as errors; stale ones (an earlier step) as warnings.
+        self.rejections = DropLog(self.get_logger().error, "command rejected:")
+        self.stale_commands = DropLog(self.get_logger().warn, "command ignored:")
         self.pub_joint_states = self.create_publisher(JointState, "joint_states", OBSERVATION_QOS)
         self.pub_images = {cam: self.create_publisher(Image, f"camera/{cam}/image_raw", OBSERVATION_QOS)
                            for cam in self.config.cameras}
         self.pub_reward = self.create_publisher(Int32MultiArray, "reward", OBSERVATION_QOS)
         self.pub_state = self.create_publisher(Float64MultiArray, "sim_state", OBSERVATION_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.create_subscription(JointState, "joint_command", self._on_command, COMMAND_QOS)
+        self.create_subscription(JointState, "joint_command",
+                                 guard(self._on_command, self.rejections, "internal"), COMMAND_QOS)
         self.create_service(Trigger, "reset", self._on_reset)
         ok, message = self._reset_episode()
         if not ok:
@@ -84,6 +90,12 @@ class SimNode(Node):
         return validate_initial_pose(self.config.task, pose)
 
     def _check_parameters(self, params) -> SetParametersResult:
+        try:
+            return self._check_parameters_or_raise(params)
+        except Exception as exc:  # e.g. a value of another type: refused, the node goes on
+            return SetParametersResult(successful=False, reason=f"{type(exc).__name__}: {exc}")
+
+    def _check_parameters_or_raise(self, params) -> SetParametersResult:
         for param in params:
             if param.name == "initial_pose":
                 try:
@@ -109,7 +121,10 @@ class SimNode(Node):
                                  "initial_pose": pose.tolist(), "episode_steps": self.config.episode_steps})
 
     def _on_reset(self, request, response):
-        ok, message = self._reset_episode()
+        try:
+            ok, message = self._reset_episode()
+        except Exception as exc:  # a service call must not end the node either
+            ok, message = False, f"reset failed: {type(exc).__name__}: {exc}"
         if not ok:
             self.get_logger().error(f"reset refused: {message}")
         response.success, response.message = ok, message
@@ -128,37 +143,47 @@ class SimNode(Node):
             ep, k, obs.qpos, obs.qvel, self.sim.joint_efforts()))
 
     # --------------------------------------------------------------- command
-    def _reject(self, why: str) -> None:
-        self.rejected_commands += 1
-        self.get_logger().error(f"command rejected ({why}); still waiting for step "
-                                f"{self.sim.step_index} of episode {self.episode}")
+    @property
+    def rejected_commands(self) -> int:
+        """Commands not applied (rejected or stale), all kinds together."""
+        return self.rejections.total + self.stale_commands.total
+
+    def _reject(self, kind: str, why: str) -> None:
+        self.rejections.drop(kind, f"{why}; still waiting for step {self.sim.step_index} of "
+                                   f"episode {self.episode}")
 
     def _on_command(self, msg: JointState) -> None:
-        episode = convert.episode_from_frame_id(msg.header.frame_id)
-        step = convert.step_for_stamp(msg.header.stamp)
-        if episode != self.episode or step != self.sim.step_index:
-            if episode is not None and step is not None and (episode, step) < (self.episode, self.sim.step_index):
-                self.get_logger().warn(f"stale command for episode {episode} step {step} ignored")
-                self.rejected_commands += 1
-                return
-            self._reject(f"frame_id {msg.header.frame_id!r} stamp {msg.header.stamp.sec}."
-                         f"{msg.header.stamp.nanosec:09d} is not episode {self.episode} step "
-                         f"{self.sim.step_index}")
+        key = convert.header_key(msg)
+        awaited = (self.episode, self.sim.step_index)
+        if key != awaited:
+            stamp = msg.header.stamp
+            where = f"frame_id {msg.header.frame_id[:40]!r} stamp {stamp.sec}.{stamp.nanosec:09d}"
+            if key is None:
+                self._reject("unparsable key", f"{where} is no (episode, step)")
+            elif key < awaited:
+                self.stale_commands.drop("stale", f"episode {key[0]} step {key[1]} is before the awaited "
+                                                  f"episode {awaited[0]} step {awaited[1]}")
+            else:
+                self._reject("not awaited", f"{where} is not episode {self.episode} step "
+                                            f"{self.sim.step_index}")
             return
         if self.sim.done:
-            self._reject(f"episode {self.episode} already finished at step {self.sim.step_index}")
+            self._reject("finished", f"episode {self.episode} already finished at step {self.sim.step_index}")
             return
-        if list(msg.name) and list(msg.name) != list(JOINT_NAMES):
-            self._reject(f"joint names {list(msg.name)} differ from {list(JOINT_NAMES)}")
+        if len(msg.name) and list(msg.name) != list(JOINT_NAMES):
+            self._reject("names", f"{len(msg.name)} joint names differ from {list(JOINT_NAMES)}")
             return
         try:
             command = check_joint_command(msg.position)
         except CommandError as exc:
-            self._reject(str(exc))
+            self._reject("positions", str(exc))
             return
         self._publish(self.sim.step(command))
 
     def close(self) -> None:
+        if self.rejected_commands:
+            self.get_logger().info(f"commands not applied: {self.rejections.summary()}; "
+                                   f"stale: {self.stale_commands.summary()}")
         self.sim.close()
 
 

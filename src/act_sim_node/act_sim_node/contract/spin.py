@@ -1,0 +1,68 @@
+"""`spin_node`: the one `main()` body every harness node shares, and `guard` for callbacks.
+
+`spin_node` initializes rclpy, builds the node, spins until Ctrl-C / SIGTERM
+(ExternalShutdownException) and always tears down (node.close() if it has one, destroy_node,
+shutdown). Errors are told apart by *where* they happen:
+
+- raised while building the node (bad parameters, config file, checkpoint): one line on stderr
+  and exit code 2 - a configuration error;
+- raised inside a callback: never a configuration error. Message callbacks catch what a
+  message can cause where they handle it (a logged drop, see `DropLog`) and are wrapped in
+  `guard` as a last line; anything that still escapes spin is a bug in the node, reported with
+  its traceback and exit code 1.
+"""
+from __future__ import annotations
+
+import functools
+import sys
+import traceback
+from typing import Callable, Tuple, Type
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from .drops import DropLog
+
+
+def guard(callback: Callable, drops: DropLog, kind: str) -> Callable:
+    """`callback(*args)` (a message or timer callback) that turns any exception into a drop of
+    `kind` (counted and logged once per kind with its type and text), so no message can end or
+    stop the node's spin."""
+
+    @functools.wraps(callback)
+    def guarded(*args):
+        try:
+            return callback(*args)
+        except Exception as exc:  # the last line: a message must never end the node
+            drops.drop(kind, f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}")
+            return None
+
+    return guarded
+
+
+def spin_node(make_node: Callable, program: str, args=None,
+              config_errors: Tuple[Type[BaseException], ...] = (ValueError, FileNotFoundError)) -> int:
+    """Build `make_node()` and spin it; returns the exit code (0 ok, 2 config error, 1 bug)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = make_node()
+        except config_errors as exc:
+            print(f"{program}: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
+            return 2
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # escaped a callback: a bug of the node, not of its configuration
+        print(f"{program}: internal error while spinning:\n{traceback.format_exc()}", file=sys.stderr,
+              flush=True)
+        return 1
+    finally:
+        if node is not None:
+            if hasattr(node, "close"):
+                node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
