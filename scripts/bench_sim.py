@@ -46,7 +46,8 @@ def through_ros(cfg: SimConfig, steps: int) -> float:
     from act_sim_node.client import SimClient
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    params = {"cameras": json.dumps(cfg.cameras or [""]),  # [""] = no cameras (ROS has no typed empty list) "image_height_px": cfg.image_height_px,
+    # cameras [""] = no cameras (ROS has no typed empty list)
+    params = {"cameras": json.dumps(cfg.cameras or [""]), "image_height_px": cfg.image_height_px,
               "image_width_px": cfg.image_width_px, "render_shadows": str(cfg.render_shadows).lower(),
               "render_offscreen_samples": cfg.render_offscreen_samples,
               "episode_length_steps": steps + 1, "initial_pose": json.dumps(POSE)}

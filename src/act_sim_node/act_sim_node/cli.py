@@ -76,11 +76,13 @@ def _cmd_sample_poses(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .core.tasks import planted_choice_tasks, task_names   # the registry; imports no mujoco
+
     parser = argparse.ArgumentParser(prog="act-sim", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     demos = sub.add_parser("demos", help="generate scripted demonstrations (HDF5, original ACT layout)")
-    demos.add_argument("--task", required=True, choices=["transfer_cube", "insertion"])
+    demos.add_argument("--task", required=True, choices=task_names())
     demos.add_argument("--episodes", type=int, required=True, help="successful episodes to keep")
     demos.add_argument("--seed", type=int, required=True)
     demos.add_argument("--out", required=True, help="new dataset folder (must not exist or be empty)")
@@ -88,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     demos.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a sim config field, e.g. --set image_height_px=240")
     demos.add_argument("--planted-choice", action="store_true",
-                       help="transfer_cube: a seeded coin flip picks a high or low handover per episode")
+                       help=f"{'/'.join(planted_choice_tasks())}: a seeded coin flip picks a high or "
+                            "low handover per episode")
     demos.add_argument("--workers", type=int, default=2)
     demos.add_argument("--max-attempts", type=int, default=None)
     demos.add_argument("--compression", type=int, default=1, help="gzip level for images (0 = none)")
@@ -100,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.set_defaults(func=_cmd_inspect)
 
     poses = sub.add_parser("sample-poses", help="print initial poses drawn from the task's ranges")
-    poses.add_argument("--task", required=True, choices=["transfer_cube", "insertion"])
+    poses.add_argument("--task", required=True, choices=task_names())
     poses.add_argument("--count", type=int, default=1)
     poses.add_argument("--seed", type=int, required=True)
     poses.set_defaults(func=_cmd_sample_poses)

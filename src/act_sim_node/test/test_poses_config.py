@@ -2,14 +2,14 @@ import numpy as np
 import pytest
 
 from act_sim_node.core.config import ConfigError, SimConfig, load_sim_config, parse_overrides
-from act_sim_node.core.poses import (PoseError, pose_length, sample_initial_poses,
-                                     validate_initial_pose)
+from act_sim_node.core.poses import PoseError, sample_initial_poses, validate_initial_pose
+from act_sim_node.core.tasks import get_task
 
 
 @pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
 def test_sampled_poses_are_valid_seeded_and_in_range(task):
     poses = sample_initial_poses(task, 200, seed=3)
-    assert poses.shape == (200, pose_length(task))
+    assert poses.shape == (200, get_task(task).pose_length)
     for pose in poses:
         validate_initial_pose(task, pose)
     np.testing.assert_array_equal(poses, sample_initial_poses(task, 200, seed=3))

@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from act_sim_node.core.config import SimConfig

@@ -1,14 +1,17 @@
 """Scoring one episode from its per-step rewards (pure).
 
-Both ALOHA tasks reward in stages 0..4 (REFERENCE section 1); an episode succeeds when its
-maximum reward equals 4, and reaches stage s when some step's reward is at least s.
+Every task rewards in stages 0..MAX_REWARD (= 4, REFERENCE section 1); an episode succeeds when
+its maximum reward reaches MAX_REWARD (`is_success`), and reaches stage s when some step's
+reward is at least s. MAX_REWARD and success are defined once, in the sim core's rewards.
 """
 from __future__ import annotations
 
 from typing import Any, Dict, Sequence
 
-MAX_REWARD = 4
-N_STAGES = 4
+from act_sim_node.core.rewards import MAX_REWARD, is_success
+
+#: Stages 1..MAX_REWARD (stage 0 is "nothing reached").
+N_STAGES = MAX_REWARD
 
 
 def score_episode(rewards: Sequence[int]) -> Dict[str, Any]:
@@ -36,7 +39,7 @@ def score_episode(rewards: Sequence[int]) -> Dict[str, Any]:
     max_reward = max(values)
     return {
         "max_reward": max_reward,
-        "success": max_reward == MAX_REWARD,
+        "success": is_success(max_reward),
         "stages_reached": [step is not None for step in first_step],
         "first_step_of_stage": first_step,
     }

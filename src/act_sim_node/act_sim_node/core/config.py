@@ -12,8 +12,8 @@ from typing import Any, Dict, Iterable, List, Optional
 
 import yaml
 
-from .constants import EPISODE_LENGTH_STEPS, INSERTION_HUMAN_EPISODE_LENGTH_STEPS, SCENE_CAMERAS
-from .poses import TASKS
+from .constants import SCENE_CAMERAS
+from .tasks import get_task, task_names
 
 
 class ConfigError(ValueError):
@@ -25,10 +25,11 @@ class SimConfig:
     """Settings of one simulated ALOHA task.
 
     Attributes:
-        task: "transfer_cube" or "insertion".
-        episode_length_steps: control steps per episode; None = the task's original length
-            (400 for both scripted tasks, 500 for insertion when `human_length`).
-        human_length: use the human-demonstration episode length (insertion: 500 steps).
+        task: a registered task name (tasks.task_names(): "transfer_cube", "insertion").
+        episode_length_steps: control steps per episode; None = the task's registered length
+            (Task.episode_length_steps: 400 for both tasks; Task.human_episode_length_steps
+            when `human_length`: 400 for transfer_cube, 500 for insertion).
+        human_length: use the human-demonstration episode length.
         cameras: camera names to render each step ([] renders nothing).
         image_height_px, image_width_px: rendered image size (ACT's original: 480 x 640).
         render_shadows: shadows on (stock look, ~60 ms/frame on CPU) or off (~10 ms).
@@ -45,8 +46,8 @@ class SimConfig:
     render_offscreen_samples: int = 0
 
     def __post_init__(self):
-        if self.task not in TASKS:
-            raise ConfigError(f"task: unknown {self.task!r}; expected one of {', '.join(TASKS)}")
+        if not isinstance(self.task, str) or self.task not in task_names():
+            raise ConfigError(f"task: unknown {self.task!r}; expected one of {', '.join(task_names())}")
         if self.episode_length_steps is not None and int(self.episode_length_steps) < 1:
             raise ConfigError(f"episode_length_steps: must be >= 1, got {self.episode_length_steps}")
         if isinstance(self.cameras, str):
@@ -69,9 +70,7 @@ class SimConfig:
         """The resolved episode length in control steps."""
         if self.episode_length_steps is not None:
             return int(self.episode_length_steps)
-        if self.human_length and self.task == "insertion":
-            return INSERTION_HUMAN_EPISODE_LENGTH_STEPS
-        return EPISODE_LENGTH_STEPS[self.task]
+        return get_task(self.task).episode_steps(bool(self.human_length))
 
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)

@@ -29,13 +29,12 @@ PUPPET_GRIPPER_JOINT_CLOSE_RAD: float = -0.6213
 
 #: Per-arm start pose, 8 values: 6 arm joints (rad) then left and right finger slides (m).
 START_ARM_POSE: tuple = (0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.02239, -0.02239)
-
-#: Episode lengths in control steps (the original never stops early).
-EPISODE_LENGTH_STEPS = {"transfer_cube": 400, "insertion": 400}
-#: Insertion with the human demonstrations' length.
-INSERTION_HUMAN_EPISODE_LENGTH_STEPS: int = 500
-
-MAX_REWARD: int = 4
+#: qpos (and position actuators) of the robot, both arms, ahead of the objects in every scene: 16.
+ROBOT_QPOS_SIZE: int = 2 * len(START_ARM_POSE)
+#: qpos values of one free object: position xyz (m) then quaternion (w, x, y, z).
+QPOS_PER_OBJECT: int = 7
+#: End-effector command: per arm mocap xyz (3), quaternion (4), gripper (1); left arm first.
+EE_COMMAND_SIZE: int = 2 * (3 + 4 + 1)
 
 #: Camera names present in the stock scenes.
 SCENE_CAMERAS = ("top", "angle", "front_close", "left_pillar", "right_pillar")
@@ -63,3 +62,12 @@ def unnormalize_gripper_position(normalized):
 def normalize_gripper_velocity(finger_m_per_s):
     """Finger slide velocity (m/s) -> normalized gripper velocity (1/s)."""
     return finger_m_per_s / (PUPPET_GRIPPER_POSITION_OPEN_M - PUPPET_GRIPPER_POSITION_CLOSE_M)
+
+
+def __getattr__(name):
+    # Old name, derived from the task registry (tasks.py) until its last importer moves there.
+    if name == "EPISODE_LENGTH_STEPS":
+        from .tasks import TASKS
+
+        return {task.name: task.episode_length_steps for task in TASKS.values()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,34 +1,41 @@
 """Scripted demonstrations: waypoint policy in the end-effector scene, joint trajectory
 replayed in the joint-space scene, only successful replays kept (as the original ACT does).
 
-Layering: `record_episode` (one attempt) -> `generate_demos` (attempts until N kept, worker
-processes, HDF5 files + manifest). Attempt k of a run with seed S draws its pose (and the
-planted coin flip) from `np.random.default_rng([S, k])`, so which episodes are kept does not
-depend on the number of workers.
+Layering: `DemoRecorder.record` (one attempt) -> `generate_demos` (attempts until N kept,
+worker processes, HDF5 files + manifest). Attempt k of a run with seed S draws its pose (and
+the planted coin flip) from `np.random.default_rng([S, k])`, so which episodes are kept does
+not depend on the number of workers. The dataset is written in a locked partial folder
+(staging.py) and renamed into place when complete.
 """
 from __future__ import annotations
 
 import dataclasses
 import hashlib
 import json
+import logging
 import multiprocessing
 import os
 import pathlib
-import shutil
-import tempfile
+import signal
+import sys
 import time
 from typing import Any, Dict, Optional
 
 import numpy as np
 
 from .config import SimConfig
-from .provenance import code_revision
+from .constants import N_JOINTS
 from .hdf5_io import write_episode
 from .poses import sample_initial_pose
-from .rewards import is_success
+from .provenance import code_revision
+from .rewards import MAX_REWARD, is_success
 from .scenes import STIFF_WELD_SOLIMP
-from .scripted import PLANTED_HANDOVER_Z_M, ScriptedPolicy
+from .scripted import ScriptedPolicy
 from .sim import AlohaEESim, AlohaSim
+from .staging import StagingFolder, remove_stale_partials
+from .tasks import get_task, planted_choice_tasks
+
+_LOG = logging.getLogger(__name__)
 
 MANIFEST_NAME = "manifest.json"
 DATASET_FORMAT = "act-hdf5/1"
@@ -59,15 +66,12 @@ class DemoEpisode:
         return is_success(self.max_reward)
 
 
-def attempt_rng(seed: int, attempt: int) -> np.random.Generator:
-    return np.random.default_rng([int(seed), int(attempt)])
-
-
 def plan_attempt(task: str, seed: int, attempt: int, planted: bool):
-    """(initial_pose, planted_choice or None) of attempt `attempt` of a run seeded `seed`."""
-    rng = attempt_rng(seed, attempt)
+    """(initial_pose, planted_choice or None) of attempt `attempt` of a run seeded `seed`:
+    the pose, then the coin flip, drawn from np.random.default_rng([seed, attempt])."""
+    rng = np.random.default_rng([int(seed), int(attempt)])
     pose = sample_initial_pose(task, rng)
-    choice = int(rng.integers(2)) if planted else None
+    choice = int(rng.integers(len(get_task(task).planted_choice_z_m))) if planted else None
     return pose, choice
 
 
@@ -78,7 +82,7 @@ def scripted_joint_targets(ee_sim: AlohaEESim, task: str, initial_pose, steps: i
     positions at t, with the commanded gripper openings) and the rollout's max reward."""
     policy = ScriptedPolicy(task, initial_pose, planted_choice=planted_choice)
     obs = ee_sim.reset(initial_pose)
-    joint_targets = np.empty((steps, 14))
+    joint_targets = np.empty((steps, N_JOINTS))
     for t in range(steps):
         target = obs.qpos.copy()
         target[[6, 13]] = ee_sim.gripper_commands()  # commanded, not measured, grippers
@@ -101,7 +105,7 @@ class DemoRecorder:
             self.ee_sim, self.config.task, initial_pose, steps, planted_choice)
 
         obs = self.joint_sim.reset(initial_pose)
-        qpos, qvel = np.empty((steps, 14)), np.empty((steps, 14))
+        qpos, qvel = np.empty((steps, N_JOINTS)), np.empty((steps, N_JOINTS))
         frames = {cam: [] for cam in self.config.cameras}
         rewards = np.empty(steps, dtype=np.int64)
         for t in range(steps):
@@ -118,7 +122,22 @@ class DemoRecorder:
 _WORKER: Dict[str, Any] = {}
 
 
-def _worker_init(config_dict: Dict[str, Any], task_seed_planted) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: have the kernel SIGKILL this worker when its parent dies (kill -9 included)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:   # the parent died before the request took effect
+        os._exit(1)
+
+
+def _worker_init(config_dict: Dict[str, Any], task_seed_planted, parent_pid: int) -> None:
+    _die_with_parent(parent_pid)
     _WORKER["recorder"] = DemoRecorder(SimConfig(**config_dict))
     _WORKER["plan"] = task_seed_planted
 
@@ -134,8 +153,10 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
                    progress: bool = True) -> Dict[str, Any]:
     """Record attempts until `episodes` successful replays are kept; write them and a manifest.
 
-    The dataset is assembled in a temporary folder beside `out_dir` and renamed into place
+    The dataset is assembled in a locked partial folder beside `out_dir` and renamed into place
     only when complete; an existing non-empty `out_dir` is refused (nothing is overwritten).
+    Partial folders of the same `out_dir` left by a killed earlier run are deleted first (only
+    those whose writer is gone; see staging.py).
 
     Returns:
         the manifest dict (also written to out_dir/manifest.json).
@@ -148,19 +169,20 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
     out_dir = pathlib.Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise FileExistsError(f"{out_dir}: exists and is not empty; choose a new --out")
-    if planted_choice and config.task != "transfer_cube":
-        raise ValueError("--planted-choice exists only for transfer_cube")
+    task = get_task(config.task)
+    if planted_choice and not task.planted_choice_z_m:
+        raise ValueError(f"--planted-choice exists only for {', '.join(planted_choice_tasks())}")
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     max_attempts = max_attempts or 2 * episodes + 10
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    for stale in remove_stale_partials(out_dir):
+        _LOG.warning("removed %s: partial folder of a run that was killed", stale)
     started = time.time()
     kept, rejected = [], []
     ctx = multiprocessing.get_context("spawn")
-    try:
+    with StagingFolder(out_dir) as staging:
         with ctx.Pool(max(1, workers), initializer=_worker_init,
-                      initargs=(config.to_dict(), (config.task, seed, planted_choice))) as pool, \
+                      initargs=(config.to_dict(), (config.task, seed, planted_choice), os.getpid())) as pool, \
                 tqdm(total=episodes, desc=f"demos {config.task}", unit="ep", disable=not progress) as bar:
             for ep in pool.imap(_worker_attempt, range(max_attempts)):
                 if len(kept) >= episodes:
@@ -171,22 +193,8 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
                                      "ee_max_reward": ep.ee_max_reward})
                     bar.set_postfix(rejected=len(rejected))
                     continue
-                index = len(kept)
-                attrs = {"task": config.task, "initial_pose": ep.initial_pose.tolist(), "attempt": ep.attempt,
-                         "seed": seed, "max_reward": ep.max_reward, "episode_index": index}
-                if ep.planted_choice is not None:
-                    attrs["planted_choice"] = ep.planted_choice
-                    attrs["handover_z_m"] = PLANTED_HANDOVER_Z_M[ep.planted_choice]
-                name = f"episode_{index}.hdf5"
-                digest = write_episode(staging / name, ep.qpos, ep.qvel, ep.images, ep.action, attrs,
-                                       compression_level=compression_level)
-                entry = {"file": name, "attempt": ep.attempt, "initial_pose": ep.initial_pose.tolist(),
-                         "max_reward": ep.max_reward, "ee_max_reward": ep.ee_max_reward,
-                         "first_step_reward_4": int(np.argmax(ep.rewards >= 4)) + 1,
-                         "content_hash": digest}
-                if ep.planted_choice is not None:
-                    entry["planted_choice"] = ep.planted_choice
-                kept.append(entry)
+                kept.append(_write_kept(staging.path, ep, len(kept), task.name, seed,
+                                        task.planted_choice_z_m, compression_level))
                 bar.update(1)
             pool.terminate()
         attempts = len(kept) + len(rejected)
@@ -206,11 +214,26 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
         }
         manifest["content_hash"] = hashlib.sha256(
             "".join(e["content_hash"] for e in kept).encode()).hexdigest()
-        (staging / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
-        if out_dir.exists():
-            out_dir.rmdir()  # empty (checked above)
-        os.replace(staging, out_dir)
+        (staging.path / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
+        staging.commit()
         return manifest
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
+
+
+def _write_kept(folder: pathlib.Path, ep: DemoEpisode, index: int, task: str, seed: int,
+                planted_z_m, compression_level: int) -> Dict[str, Any]:
+    """Write kept episode number `index` as episode_<index>.hdf5; returns its manifest entry."""
+    attrs = {"task": task, "initial_pose": ep.initial_pose.tolist(), "attempt": ep.attempt,
+             "seed": seed, "max_reward": ep.max_reward, "episode_index": index}
+    if ep.planted_choice is not None:
+        attrs["planted_choice"] = ep.planted_choice
+        attrs["handover_z_m"] = planted_z_m[ep.planted_choice]
+    name = f"episode_{index}.hdf5"
+    digest = write_episode(folder / name, ep.qpos, ep.qvel, ep.images, ep.action, attrs,
+                           compression_level=compression_level)
+    entry = {"file": name, "attempt": ep.attempt, "initial_pose": ep.initial_pose.tolist(),
+             "max_reward": ep.max_reward, "ee_max_reward": ep.ee_max_reward,
+             "first_step_reward_4": int(np.argmax(ep.rewards >= MAX_REWARD)) + 1,
+             "content_hash": digest}
+    if ep.planted_choice is not None:
+        entry["planted_choice"] = ep.planted_choice
+    return entry

@@ -1,25 +1,20 @@
-"""Initial object poses of the two tasks: layout, sampling ranges, validation.
+"""Initial object poses of a task: sampling and validation, from its registry entry.
 
-A pose is a flat float vector of 7 values per object: position xyz (m, world frame) then
-orientation quaternion (w, x, y, z). Transfer Cube has one object (the cube, 7 values);
-Insertion has two (peg then socket, 14 values). Ranges are those of the original ACT sampler.
+A pose is a flat float vector of 7 values per object (tasks.Task.objects, in order): position
+xyz (m, world frame) then orientation quaternion (w, x, y, z). Transfer Cube has one object
+(the cube, 7 values); Insertion has two (peg then socket, 14 values). Positions are drawn
+uniformly from the task's ranges (those of the original ACT sampler), orientations are the
+identity. Every function takes a Task or a registered task name.
 """
 from __future__ import annotations
 
-from typing import Dict, Tuple
+from typing import Union
 
 import numpy as np
 
-TASKS = ("transfer_cube", "insertion")
+from .constants import QPOS_PER_OBJECT
+from .tasks import Task, as_task, get_task
 
-#: task -> ordered {object: ((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))}, metres.
-POSE_RANGES_M: Dict[str, Dict[str, Tuple[Tuple[float, float], ...]]] = {
-    "transfer_cube": {"cube": ((0.0, 0.2), (0.4, 0.6), (0.05, 0.05))},
-    "insertion": {
-        "peg": ((0.1, 0.2), (0.4, 0.6), (0.05, 0.05)),
-        "socket": ((-0.2, -0.1), (0.4, 0.6), (0.05, 0.05)),
-    },
-}
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 _TOLERANCE = 1e-9
 
@@ -29,47 +24,36 @@ class PoseError(ValueError):
 
 
 def check_task(task: str) -> str:
-    """Return `task` if known, else raise ValueError naming the known tasks."""
-    if task not in POSE_RANGES_M:
-        raise ValueError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
-    return task
+    """Return `task` if it is a registered task name, else raise ValueError naming the known
+    tasks. Old name of `tasks.get_task(task).name`, kept until its importers move."""
+    return get_task(task).name
 
 
-def pose_length(task: str) -> int:
-    """Number of floats in a pose of `task` (7 per object)."""
-    return 7 * len(POSE_RANGES_M[check_task(task)])
-
-
-def pose_objects(task: str) -> Tuple[str, ...]:
-    """Object names of `task` in pose order."""
-    return tuple(POSE_RANGES_M[check_task(task)])
-
-
-def sample_initial_pose(task: str, rng: np.random.Generator) -> np.ndarray:
-    """Draw one pose uniformly from the original ranges, identity orientation.
+def sample_initial_pose(task: Union[str, Task], rng: np.random.Generator) -> np.ndarray:
+    """Draw one pose uniformly from the task's ranges, identity orientation.
 
     Args:
-        task: "transfer_cube" or "insertion".
-        rng: the generator to draw from (the caller owns the seed).
+        task: a Task or a registered task name.
+        rng: the generator to draw from (the caller owns the seed); 3 uniform draws per object.
     Returns:
-        (7,) or (14,) float64 pose vector.
+        (pose_length,) float64 pose vector ((7,) for transfer_cube, (14,) for insertion).
     """
     parts = []
-    for ranges in POSE_RANGES_M[check_task(task)].values():
-        lo = np.array([r[0] for r in ranges])
-        hi = np.array([r[1] for r in ranges])
+    for obj in as_task(task).objects:
+        lo = np.array([r[0] for r in obj.ranges_m])
+        hi = np.array([r[1] for r in obj.ranges_m])
         parts.append(rng.uniform(lo, hi))
         parts.append(np.array(IDENTITY_QUAT))
     return np.concatenate(parts).astype(np.float64)
 
 
-def sample_initial_poses(task: str, count: int, seed: int) -> np.ndarray:
+def sample_initial_poses(task: Union[str, Task], count: int, seed: int) -> np.ndarray:
     """`count` poses from a generator seeded with `seed`: (count, pose_length) float64."""
     rng = np.random.default_rng(seed)
     return np.stack([sample_initial_pose(task, rng) for _ in range(count)])
 
 
-def validate_initial_pose(task: str, pose) -> np.ndarray:
+def validate_initial_pose(task: Union[str, Task], pose) -> np.ndarray:
     """Check a pose against the task's layout and ranges.
 
     Returns:
@@ -78,22 +62,24 @@ def validate_initial_pose(task: str, pose) -> np.ndarray:
         PoseError: wrong length, non-finite values, a position outside its range, or an
             orientation other than the identity quaternion; the message names the value.
     """
-    objects = POSE_RANGES_M[check_task(task)]
+    spec = as_task(task)
+    task = spec.name
     try:
         arr = np.asarray(pose, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError) as exc:
         raise PoseError(f"{task} pose is not a list of numbers: {exc}") from None
-    want = 7 * len(objects)
+    want = spec.pose_length
     if arr.size != want:
         raise PoseError(
-            f"{task} pose needs {want} values ({', '.join(objects)}: xyz + quat wxyz each), "
+            f"{task} pose needs {want} values ({', '.join(spec.object_names)}: xyz + quat wxyz each), "
             f"got {arr.size}"
         )
     if not np.all(np.isfinite(arr)):
         raise PoseError(f"{task} pose has non-finite values: {arr.tolist()}")
-    for i, (name, ranges) in enumerate(objects.items()):
-        xyz, quat = arr[7 * i: 7 * i + 3], arr[7 * i + 3: 7 * i + 7]
-        for axis, value, (lo, hi) in zip("xyz", xyz, ranges):
+    for i, obj in enumerate(spec.objects):
+        name, start = obj.name, QPOS_PER_OBJECT * i
+        xyz, quat = arr[start: start + 3], arr[start + 3: start + 7]
+        for axis, value, (lo, hi) in zip("xyz", xyz, obj.ranges_m, strict=True):
             if not (lo - _TOLERANCE <= value <= hi + _TOLERANCE):
                 raise PoseError(
                     f"{task} {name} {axis}={value:.6g} m is outside the sampling range "

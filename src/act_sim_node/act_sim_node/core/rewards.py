@@ -1,18 +1,24 @@
-"""Reward stages 0-4 of the two tasks, from the set of geom pairs in contact.
+"""Reward stages 0-4 of the tasks, from the set of geom pairs in contact, and success.
 
 Pure functions: `contact_pairs` reads a MuJoCo data object, the `*_reward` functions take a
-set of unordered geom-name pairs and return an int stage. The geoms checked are the ones the
-original ACT code checks: per gripper one named finger (left arm: its `10_left_gripper_finger`,
-right arm: its `10_right_gripper_finger`). Pairs are unordered here (the original matched
-ordered tuples, which for these box-vs-mesh pairs is the order MuJoCo reports anyway).
+set of unordered geom-name pairs and return an int stage (a task's entry in tasks.TASKS names
+its function). The geoms checked are the ones the original ACT code checks: per gripper one
+named finger (left arm: its `10_left_gripper_finger`, right arm: its `10_right_gripper_finger`).
+Pairs are unordered here (the original matched ordered tuples, which for these box-vs-mesh
+pairs is the order MuJoCo reports anyway).
+
+`MAX_REWARD` and `is_success` are the harness's one definition of the top stage and of success
+(the orchestrator's scoring imports them).
 """
 from __future__ import annotations
 
-from typing import FrozenSet, Set
+from typing import TYPE_CHECKING, FrozenSet, Set
 
-import mujoco
+if TYPE_CHECKING:
+    import mujoco
 
-MAX_REWARD = 4
+#: The top reward stage of every task; an episode succeeds when it reaches it.
+MAX_REWARD: int = 4
 
 LEFT_FINGER = "vx300s_left/10_left_gripper_finger"
 RIGHT_FINGER = "vx300s_right/10_right_gripper_finger"
@@ -27,6 +33,8 @@ ContactPairs = Set[FrozenSet[str]]
 
 def contact_pairs(model: mujoco.MjModel, data: mujoco.MjData) -> ContactPairs:
     """Unordered name pairs of all geoms currently in contact (data.contact, after mj_forward)."""
+    import mujoco  # lazily: the registry imports this module, and mujoco takes ~1 s to load
+
     pairs = set()
     for i in range(data.ncon):
         contact = data.contact[i]
@@ -86,9 +94,7 @@ def insertion_reward(pairs: ContactPairs) -> int:
     return reward
 
 
-REWARD_FUNCTIONS = {"transfer_cube": transfer_cube_reward, "insertion": insertion_reward}
-
-
 def is_success(max_reward: int) -> bool:
-    """An episode succeeds when its maximum reward over all steps reaches the top stage."""
+    """An episode succeeds when its maximum reward over all steps reaches the top stage
+    (MAX_REWARD = 4)."""
     return int(max_reward) >= MAX_REWARD

@@ -9,21 +9,14 @@ from __future__ import annotations
 
 import functools
 import pathlib
-from typing import Dict
+from typing import Dict, Union
 
 import mujoco
 
-from .poses import check_task
+from .tasks import Task, as_task
 
 STOCK_WELD_SOLIMP = 'solref="0.01 1" solimp=".25 .25 0.001"'
 STIFF_WELD_SOLIMP = 'solref="0.01 1" solimp="0.9 0.99 0.001"'
-
-_SCENE_FILES = {
-    ("transfer_cube", False): "bimanual_viperx_transfer_cube.xml",
-    ("insertion", False): "bimanual_viperx_insertion.xml",
-    ("transfer_cube", True): "bimanual_viperx_end_effector_transfer_cube.xml",
-    ("insertion", True): "bimanual_viperx_end_effector_insertion.xml",
-}
 
 
 def assets_dir() -> pathlib.Path:
@@ -39,9 +32,11 @@ def _asset_bytes() -> Dict[str, bytes]:
     return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
 
 
-def scene_xml(task: str, end_effector: bool) -> str:
-    """The scene's XML text, with the weld patch applied to end-effector scenes."""
-    name = _SCENE_FILES[(check_task(task), bool(end_effector))]
+def scene_xml(task: Union[str, Task], end_effector: bool) -> str:
+    """The task's scene XML text (tasks.Task.scene_file or .ee_scene_file), with the weld
+    patch applied to end-effector scenes."""
+    task = as_task(task)
+    name = task.ee_scene_file if end_effector else task.scene_file
     xml = _asset_bytes()[name].decode()
     if end_effector:
         if xml.count(STOCK_WELD_SOLIMP) != 2:
@@ -52,6 +47,15 @@ def scene_xml(task: str, end_effector: bool) -> str:
     return xml
 
 
-def load_model(task: str, end_effector: bool = False) -> mujoco.MjModel:
-    """Compile the task's scene (joint-space by default, end-effector for scripted demos)."""
-    return mujoco.MjModel.from_xml_string(scene_xml(task, end_effector), assets=_asset_bytes())
+def load_model(task: Union[str, Task], end_effector: bool = False) -> mujoco.MjModel:
+    """Compile the task's scene (joint-space by default, end-effector for scripted demos).
+
+    Raises:
+        RuntimeError: the scene's qpos size is not the registry's robot + objects layout.
+    """
+    task = as_task(task)
+    model = mujoco.MjModel.from_xml_string(scene_xml(task, end_effector), assets=_asset_bytes())
+    if model.nq != task.model_nq:
+        raise RuntimeError(f"{task.name} scene has nq={model.nq}, but its registry entry lays out "
+                           f"{task.robot_qpos_size} robot + {task.pose_length} object values")
+    return model

@@ -17,8 +17,9 @@ from . import constants as C
 from .config import SimConfig
 from .poses import validate_initial_pose
 from .render import CameraRenderer
-from .rewards import REWARD_FUNCTIONS, contact_pairs
+from .rewards import contact_pairs
 from .scenes import load_model
+from .tasks import get_task
 
 #: What `full_state` captures: time, qpos, qvel, act, ctrl, mocap, warm-start... everything
 #: MuJoCo needs to continue a simulation bit-identically.
@@ -34,7 +35,7 @@ class Observation:
         qpos: (14,) float64 joint positions, rad; grippers normalized (0 closed, 1 open).
         qvel: (14,) float64 joint velocities, rad/s; grippers normalized per second.
         images: {camera: (H, W, 3) uint8 RGB}.
-        reward: reward stage 0-4 of the current state.
+        reward: reward stage 0-4 of the current state (the task's reward_fn).
         max_reward: maximum reward over steps 1..k (0 at reset: the reset state never counts).
     """
 
@@ -51,16 +52,21 @@ class Observation:
 
 
 class _AlohaScene:
-    """Shared reset/observe/render logic of the two scene variants."""
+    """Shared reset/observe/render logic of the two scene variants.
+
+    Attributes:
+        task: the task name (config.task); spec: its registry entry (tasks.Task).
+    """
 
     end_effector = False
 
     def __init__(self, config: SimConfig):
         self.config = config
         self.task = config.task
-        self.model = load_model(self.task, end_effector=self.end_effector)
+        self.spec = get_task(self.task)
+        self.model = load_model(self.spec, end_effector=self.end_effector)
         self.data = mujoco.MjData(self.model)
-        self._reward_fn = REWARD_FUNCTIONS[self.task]
+        self._reward_fn = self.spec.reward_fn
         self._renderer: Optional[CameraRenderer] = None
         if config.cameras:
             self._renderer = CameraRenderer(
@@ -69,22 +75,21 @@ class _AlohaScene:
         self.step_index = 0
         self.max_reward = 0
         self.initial_pose: Optional[np.ndarray] = None
-        self._n_objects_qpos = self.model.nq - 16
 
     # ----------------------------------------------------------------- reset
     def _reset_robot(self) -> None:
         raise NotImplementedError
 
     def reset(self, initial_pose) -> Observation:
-        """Start an episode with the objects at `initial_pose` ((7,) or (14,), see poses.py).
+        """Start an episode with the objects at `initial_pose` ((pose_length,), see poses.py).
 
         Raises PoseError for a malformed or out-of-range pose, leaving the state unchanged.
         """
         pose = validate_initial_pose(self.task, initial_pose)
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:16] = np.array(C.START_ARM_POSE * 2)
+        self.data.qpos[:C.ROBOT_QPOS_SIZE] = np.array(C.START_ARM_POSE * 2)
         self._reset_robot()
-        self.data.qpos[16:] = pose
+        self.data.qpos[self.spec.object_qpos_slice] = pose
         mujoco.mj_forward(self.model, self.data)
         self.initial_pose = pose
         self.step_index = 0
@@ -132,8 +137,8 @@ class _AlohaScene:
         return state
 
     def object_poses(self) -> np.ndarray:
-        """(7,) or (14,) current object poses (xyz m + quat wxyz), in pose order."""
-        return self.data.qpos[16:].copy()
+        """(pose_length,) current object poses (xyz m + quat wxyz), in pose order."""
+        return self.data.qpos[self.spec.object_qpos_slice].copy()
 
     # ------------------------------------------------------------------ step
     def _apply(self, command: np.ndarray) -> None:
@@ -188,12 +193,13 @@ class AlohaSim(_AlohaScene):
     """
 
     def _reset_robot(self) -> None:
-        self.data.ctrl[:16] = np.array(C.START_ARM_POSE * 2)
+        # One position actuator per robot joint, in qpos order.
+        self.data.ctrl[:C.ROBOT_QPOS_SIZE] = np.array(C.START_ARM_POSE * 2)
 
     def _apply(self, command: np.ndarray) -> None:
         left_finger = C.unnormalize_gripper_position(command[6])
         right_finger = C.unnormalize_gripper_position(command[13])
-        self.data.ctrl[:16] = np.concatenate([
+        self.data.ctrl[:C.ROBOT_QPOS_SIZE] = np.concatenate([
             command[0:6], [left_finger, -left_finger], command[7:13], [right_finger, -right_finger]])
 
     def step(self, command) -> Observation:
@@ -218,11 +224,6 @@ class AlohaEESim(_AlohaScene):
         closed = C.PUPPET_GRIPPER_POSITION_CLOSE_M
         self.data.ctrl[:4] = [closed, -closed, closed, -closed]
 
-    def mocap_poses(self) -> np.ndarray:
-        """(14,) current mocap targets: left xyz+quat, right xyz+quat."""
-        return np.concatenate([self.data.mocap_pos[0], self.data.mocap_quat[0],
-                               self.data.mocap_pos[1], self.data.mocap_quat[1]])
-
     def gripper_commands(self) -> np.ndarray:
         """(2,) the normalized gripper targets last applied (left, right)."""
         return C.normalize_gripper_position(self.data.ctrl[[0, 2]])
@@ -237,7 +238,8 @@ class AlohaEESim(_AlohaScene):
         self.data.ctrl[:4] = [left_finger, -left_finger, right_finger, -right_finger]
 
     def step(self, command) -> Observation:
+        """Apply a (16,) end-effector command for one control step; CommandError if malformed."""
         arr = np.asarray(command, dtype=np.float64).reshape(-1)
-        if arr.size != 16 or not np.all(np.isfinite(arr)):
-            raise CommandError("end-effector command needs 16 finite values")
+        if arr.size != C.EE_COMMAND_SIZE or not np.all(np.isfinite(arr)):
+            raise CommandError(f"end-effector command needs {C.EE_COMMAND_SIZE} finite values")
         return self._advance(arr)
