@@ -63,6 +63,9 @@ def _cmd_audit(args) -> int:
             show(problem)
     s = report.summary
     kinds = ", ".join(f"{k} {n}" for k, n in sorted(s["by_kind"].items())) or "none"
+    if s.get("dirty"):
+        print(f"note: {s['dirty']} bag(s) were recorded from a checkout with uncommitted changes "
+              f"(code_revision <sha>-dirty)")
     print(f"audit {s['experiment']}: {'PASS' if not report.problems else 'FAIL'}: {s['passed']} of "
           f"{s['bags']} bag(s) pass, {s['missing']} of {s['grid']} grid episode(s) missing, "
           f"{s['resimulated']} re-simulated" + (f", {s['repolicy_checked']} re-policied" if args.repolicy else "")
@@ -113,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=int, default=1,
                      help="run N sim/policy pairs in parallel, each in its own ROS domain")
     run.add_argument("--shard", default=None, metavar="I/N",
-                     help="run only grid cells j with j %% N == I (used by --workers)")
+                     help="run only grid cells j with j %% N == I (e.g. one of N machines)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a top-level experiment setting (repeatable)")
     run.set_defaults(handler=_cmd_run)
@@ -131,8 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
                                          "re-simulate, provenance, completeness)")
     audit.add_argument("dir", help="experiment folder bags/<experiment>")
     audit.add_argument("--repolicy", action="store_true",
-                       help="also re-run each recorded policy on the recorded observations and "
-                            "check every command (act arms need record_images=all)")
+                       help="also re-run the experiment's policy of each bag's arm and seed in "
+                            "closed loop on the re-simulated observations and check every "
+                            "command bit for bit (any record_images mode)")
     audit.add_argument("--seed", action="append", type=int, default=None,
                        help="require the grid of these training seeds only (repeatable; "
                             "for an experiment run seed by seed)")

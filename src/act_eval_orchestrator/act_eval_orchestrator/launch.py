@@ -1,13 +1,26 @@
-"""Starting nodes exactly as `ros2 run PKG EXE` would, each run in its own ROS domain."""
+"""Starting nodes exactly as `ros2 run PKG EXE` would, each run in its own ROS domain.
+
+Processes and locks:
+- A node dies with the process that started it (Linux parent-death signal, SIGTERM: rclpy
+  shuts the node down as on Ctrl-C), so `kill -9` of `act-eval run` leaves no node behind.
+- A run's ROS domain is an flock on `<tmp>/act_harness-<uid>/ros_domain_<N>.lock` (a private
+  0700 directory; lock files opened without following symlinks and never truncated). The
+  nodes inherit the lock's file descriptor, so the domain stays claimed until the runner
+  and every node of it are gone.
+"""
 from __future__ import annotations
 
+import ctypes
 import fcntl
+import functools
 import os
 import pathlib
 import signal
+import stat
 import subprocess
+import tempfile
 import time
-from typing import Dict, Optional
+from typing import Dict, Optional, Sequence
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
@@ -33,11 +46,34 @@ def format_param(value) -> str:
     return str(value)
 
 
+PR_SET_PDEATHSIG = 1   # <linux/prctl.h>
+try:   # resolved once here: a forked child (preexec_fn) must not look symbols up
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):   # not Linux: nodes then outlive a killed runner
+    _PRCTL = None
+
+
+def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM) -> None:
+    """Have the kernel send `sig` to this process when the thread that started it exits
+    (Linux PR_SET_PDEATHSIG; kept across exec). If the parent `parent_pid` is already gone
+    (it died before this call), send `sig` at once."""
+    if _PRCTL is None:
+        return
+    _PRCTL(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), sig)
+
+
 class NodeProcess:
-    """One node process; stdout/stderr go to `log_path`."""
+    """One node process; stdout/stderr go to `log_path`.
+
+    The node runs in a session of its own (signals to the runner's terminal do not reach it
+    directly), gets SIGTERM when the runner dies, and inherits the file descriptors `hold`
+    (e.g. the ROS-domain lock, `DomainLock.fileno()`), which it keeps open until it exits.
+    """
 
     def __init__(self, package: str, executable: str, params: Dict[str, object], log_path,
-                 env: Optional[Dict[str, str]] = None):
+                 env: Optional[Dict[str, str]] = None, hold: Sequence[int] = ()):
         args = [executable_path(package, executable), "--ros-args"]
         for key, value in params.items():
             args += ["-p", f"{key}:={format_param(value)}"]
@@ -46,7 +82,9 @@ class NodeProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=env or dict(os.environ), start_new_session=True)
+                                     env=env or dict(os.environ), start_new_session=True,
+                                     pass_fds=tuple(hold),
+                                     preexec_fn=functools.partial(die_with_parent, os.getpid()))
         self.shm_files: set = set()
 
     def alive(self) -> bool:
@@ -124,21 +162,87 @@ def remove_orphaned_shm(paths) -> list:
     return removed
 
 
-_DOMAIN_LOCK = None
+DOMAIN_IDS = range(1, 101)   # ROS_DOMAIN_ID values the harness uses (docs: 0-101 are safe)
+
+
+def lock_dir(base=None) -> pathlib.Path:
+    """`<base or the system temp folder>/act_harness-<uid>`, created 0700; RuntimeError (one
+    line) unless it is a real directory (not a symlink) owned by us with no group/other access."""
+    path = pathlib.Path(base if base is not None else tempfile.gettempdir()) / f"act_harness-{os.getuid()}"
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    info = os.lstat(path)
+    if not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid() or info.st_mode & 0o077:
+        raise RuntimeError(f"{path}: not a private directory of this user (a symlink, another "
+                           f"owner or group/other access); remove it")
+    return path
+
+
+def domain_lock_path(domain: int, base=None) -> pathlib.Path:
+    """The lock file of ROS_DOMAIN_ID `domain`."""
+    return lock_dir(base) / f"ros_domain_{int(domain)}.lock"
+
+
+def open_lock_file(path) -> int:
+    """An fd of lock file `path`, created 0600 if missing, never truncated; a symlink or any
+    non-regular file there is refused (OSError, one line) instead of followed or opened."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o600)
+    except OSError as exc:
+        raise OSError(f"{path}: cannot open the lock file ({exc.strerror}; a symlink there is "
+                      f"refused)") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(f"{path}: not a regular file; refusing it as a lock file")
+    return fd
+
+
+class DomainLock:
+    """A claimed ROS_DOMAIN_ID: an flock held while this fd, or a copy of it inherited by a
+    node process (`NodeProcess(hold=[lock.fileno()])`), is open."""
+
+    def __init__(self, domain: int, fd: int):
+        self.domain, self._fd = int(domain), fd
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def release(self) -> None:
+        """Close our fd (the lock lasts while a node still holds its copy)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def try_lock(domain: int, base=None) -> Optional[DomainLock]:
+    """The lock of `domain` if no other process holds it, else None."""
+    fd = open_lock_file(domain_lock_path(domain, base))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return DomainLock(domain, fd)
+
+
+def claim_ros_domain(base=None) -> DomainLock:
+    """A ROS_DOMAIN_ID in 1..100 no other harness process of this user holds (flock),
+    trying them from a start that differs between processes."""
+    start = (os.getpid() * 7 + int(time.time())) % len(DOMAIN_IDS)
+    for i in range(len(DOMAIN_IDS)):
+        lock = try_lock(DOMAIN_IDS[(start + i) % len(DOMAIN_IDS)], base)
+        if lock is not None:
+            return lock
+    raise RuntimeError(f"no free ROS_DOMAIN_ID in {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1}")
+
+
+_DOMAIN_LOCK: Optional[DomainLock] = None
 
 
 def claim_ros_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..100 no other harness process on this host holds (flock)."""
+    """A ROS_DOMAIN_ID held for the rest of this process (e.g. a test session's own domain)."""
     global _DOMAIN_LOCK
-    start = (os.getpid() * 7 + int(time.time())) % 100
-    for i in range(100):
-        domain = 1 + (start + i) % 100
-        handle = open(f"/tmp/act_harness_ros_domain_{domain}.lock", "w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _DOMAIN_LOCK = handle
-        return domain
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..100")
+    _DOMAIN_LOCK = claim_ros_domain()
+    return _DOMAIN_LOCK.domain

@@ -36,9 +36,10 @@ import yaml
 from act_sim_node.core.constants import EPISODE_LENGTH_STEPS
 from act_sim_node.core.poses import check_task
 
+from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
 
-POLICIES = ("act", "scripted")
+POLICIES = policy_names()
 EXECUTIONS = ("chunked", "temporal_ensemble")
 RECORD_IMAGE_MODES = ("all", "every_k", "none")
 # Folder-safe: starts with a letter or digit, then letters, digits, '_', '-', '.'.
@@ -70,15 +71,17 @@ class ArmConfig:
 
     Fields:
         name: folder-safe label (bags/<experiment>/<name>/seed<k>/...).
-        policy: "act" (a trained checkpoint) or "scripted" (the waypoint planner).
+        policy: a kind of core/policy_kinds.py: "act" (a trained checkpoint) or "scripted"
+            (the waypoint planner).
         execution: "chunked" (run n_action_steps of each chunk, then query again) or
             "temporal_ensemble" (query every step, average overlapping chunks).
         n_action_steps: env steps executed per chunk in chunked mode; None = the chunk size.
         ensemble_k: temporal ensemble weight exp(-k * i), i = 0 the oldest prediction.
         device: torch device for the policy ("cpu", "cuda", "cuda:N").
-        checkpoints: {training seed: checkpoint path without extension} (act arms only); the
-            files <path>.safetensors and <path>.json must both exist.
-        seeds: training seeds; for act arms the checkpoint keys, for scripted arms [0] by default.
+        checkpoints: {training seed: checkpoint path without extension} (kinds that need a
+            checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
+        seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
+            by default.
     """
 
     name: str
@@ -121,16 +124,16 @@ class ArmConfig:
                 raise ExperimentError(f"{where}: checkpoints[{seed}] must be a path string")
             checkpoints[seed] = path
         self.checkpoints = dict(sorted(checkpoints.items()))
-        if self.policy == "act":
+        if policy_kind(self.policy).needs_checkpoint:
             if not self.checkpoints:
-                raise ExperimentError(f"{where}: an act arm needs checkpoints {{seed: path}}")
+                raise ExperimentError(f"{where}: an {self.policy} arm needs checkpoints {{seed: path}}")
             if self.seeds is not None and sorted(self.seeds) != list(self.checkpoints):
-                raise ExperimentError(f"{where}: seeds of an act arm are its checkpoint keys; "
-                                      f"leave seeds out")
+                raise ExperimentError(f"{where}: seeds of an {self.policy} arm are its checkpoint "
+                                      f"keys; leave seeds out")
             self.seeds = list(self.checkpoints)
         else:
             if self.checkpoints:
-                raise ExperimentError(f"{where}: a scripted arm takes no checkpoints "
+                raise ExperimentError(f"{where}: a {self.policy} arm takes no checkpoints "
                                       f"(use seeds: [..])")
             seeds = [0] if self.seeds is None else self.seeds
             if (not isinstance(seeds, list) or not seeds or not all(_is_int(s) and s >= 0
@@ -239,6 +242,11 @@ class ExperimentConfig:
     def to_dict(self) -> Dict[str, Any]:
         """The resolved config (defaults filled in) as plain data."""
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_record(cls, record: Dict[str, Any]) -> "ExperimentConfig":
+        """The config that `to_dict` gave (plus an optional "experiment_hash" key, ignored)."""
+        return cls(**{k: v for k, v in record.items() if k != "experiment_hash"})
 
 
 class Episode(NamedTuple):
@@ -429,17 +437,7 @@ def episode_relpath(experiment: str, arm: str, seed: int, pose_index: int) -> pa
 
 
 def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
-    """experiment.json and the ExperimentConfig it holds; ValueError (one line) if unusable."""
-    path = pathlib.Path(exp_dir) / "experiment.json"
-    if not pathlib.Path(exp_dir).is_dir():
-        raise ValueError(f"{exp_dir}: no such experiment folder")
-    if not path.is_file():
-        raise ValueError(f"{exp_dir}: not an experiment folder (no experiment.json)")
-    try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-        cfg = ExperimentConfig(**{k: v for k, v in record.items() if k != "experiment_hash"})
-    except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
-        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
-    except ExperimentError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    return record, cfg
+    """Alias of core/experiment_record.py's reader (its home, beside the writer) for old callers."""
+    from .experiment_record import load_experiment_record as load
+
+    return load(exp_dir)

@@ -1,0 +1,68 @@
+"""bags/<experiment>/experiment.json: the resolved config of an experiment and its hash.
+
+One writer (`write_experiment_record`, used by `act-eval run`), one check
+(`check_experiment_record`: a rerun must use the same config, since a different one under the
+same name would mix results) and one reader (`load_experiment_record`, used by the report and
+the audit). The file is `{"experiment_hash": sha256 hex, **ExperimentConfig.to_dict()}` as
+JSON, indent 1, sorted keys, one trailing newline.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any, Dict, Tuple
+
+from .experiment import ExperimentConfig, ExperimentError, experiment_hash
+
+RECORD_FILE = "experiment.json"
+
+
+def experiment_record(cfg: ExperimentConfig) -> Dict[str, Any]:
+    """The record of `cfg`: its hash plus the resolved config as plain data."""
+    return {"experiment_hash": experiment_hash(cfg), **cfg.to_dict()}
+
+
+def check_experiment_record(cfg: ExperimentConfig, folder) -> None:
+    """Raise ValueError (one line) if `folder` holds an experiment.json of another config;
+    a folder without one passes."""
+    path = pathlib.Path(folder) / RECORD_FILE
+    if not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
+    old_hash = old.get("experiment_hash") if isinstance(old, dict) else None
+    if old_hash != experiment_hash(cfg):
+        raise ValueError(f"{folder} holds episodes of a different config named {cfg.name!r} "
+                         f"(hash {str(old_hash)[:12]}); rename the experiment or use another "
+                         f"--bags folder")
+
+
+def write_experiment_record(cfg: ExperimentConfig, folder) -> pathlib.Path:
+    """Create `folder`/experiment.json for `cfg` (checked first: an existing record of the
+    same config is kept as it is, one of another config raises ValueError). Returns its path."""
+    folder = pathlib.Path(folder)
+    check_experiment_record(cfg, folder)
+    path = folder / RECORD_FILE
+    if not path.is_file():
+        folder.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(experiment_record(cfg), indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
+    """experiment.json and the ExperimentConfig it holds; ValueError (one line) if unusable."""
+    path = pathlib.Path(exp_dir) / RECORD_FILE
+    if not pathlib.Path(exp_dir).is_dir():
+        raise ValueError(f"{exp_dir}: no such experiment folder")
+    if not path.is_file():
+        raise ValueError(f"{exp_dir}: not an experiment folder (no experiment.json)")
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        cfg = ExperimentConfig.from_record(record)
+    except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
+        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
+    except ExperimentError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return record, cfg

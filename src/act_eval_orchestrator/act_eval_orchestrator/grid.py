@@ -1,0 +1,260 @@
+"""The many episodes of one run: the grid of (arm, seed, pose), resumable, through one set of nodes.
+
+Middle layer of `act-eval run` (LeRobot's `eval_policy`): `Selection` says which cells of the
+experiment's grid a process runs (arms, training seeds, a shard); `run_experiment` starts one
+sim process and one policy process per (arm, seed) in a ROS domain of its own (or drives
+nodes the user started, `attach`), runs every unfinished cell with `episode.run_episode`,
+retries failed episodes on fresh nodes and writes each as a bag. Finished episodes are
+skipped on a rerun; unfinished ones left only a `.staging-*` folder, removed here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import pathlib
+from typing import Dict, List, Optional, Tuple
+
+import rclpy
+
+from act_sim_node.core.config import load_sim_config
+from act_sim_node.core.provenance import code_revision
+
+from .core.bagfile import is_finished_episode, remove_staging, write_episode_bag
+from .core.episode_record import FORMAT, make_episode_record
+from .core.experiment import Episode, episode_grid, episode_relpath, experiment_hash, resolve_path
+from .core.experiment_record import check_experiment_record, write_experiment_record
+from .core.policy_kinds import policy_kind
+from .core.scoring import score_episode
+from .episode import (FIRST_STEP_TIMEOUT_S, HANG_TIMEOUT_S, MAX_EPISODE_ATTEMPTS, Controller,
+                      EpisodeFailed, IncompleteRecording, run_episode)
+from .launch import DomainLock, NodeProcess, claim_ros_domain
+from .recorder import EpisodeRecorder
+
+
+@dataclasses.dataclass(frozen=True)
+class Shard:
+    """Worker `index` of `count` runs the cells j with j % count == index (in grid order)."""
+
+    index: int
+    count: int
+
+    def __post_init__(self):
+        if not 0 <= self.index < self.count:
+            raise ValueError(f"shard {self.index}/{self.count}: expected I/N with 0 <= I < N")
+
+    @classmethod
+    def parse(cls, text: str) -> "Shard":
+        """From "I/N" (the --shard option); ValueError (one line) otherwise."""
+        index, sep, count = str(text).partition("/")
+        if not sep or not index.isdigit() or not count.isdigit() or not 0 <= int(index) < int(count):
+            raise ValueError(f"--shard {text!r}: expected I/N with 0 <= I < N")
+        return cls(int(index), int(count))
+
+
+@dataclasses.dataclass(frozen=True)
+class Selection:
+    """Which cells of the grid to run: arms and training seeds (None = all), then a shard."""
+
+    arms: Optional[Tuple[str, ...]] = None
+    seeds: Optional[Tuple[int, ...]] = None
+    shard: Optional[Shard] = None
+
+    def cells(self, cfg, suite) -> List[Episode]:
+        """The selected cells, in grid order (see core/experiment.py `episode_grid`)."""
+        grid = [e for e in episode_grid(cfg, suite)
+                if (self.arms is None or e.arm in self.arms) and (self.seeds is None or e.seed in self.seeds)]
+        if self.shard is not None:
+            grid = [e for j, e in enumerate(grid) if j % self.shard.count == self.shard.index]
+        return grid
+
+
+def episode_folder(bags_root, cfg, cell: Episode) -> pathlib.Path:
+    """bags_root/<experiment>/<arm>/seed<k>/pose<i>."""
+    return pathlib.Path(bags_root) / episode_relpath(cfg.name, *cell)
+
+
+def unfinished(cells: List[Episode], bags_root, cfg) -> List[Episode]:
+    """The cells that have no finished bag yet."""
+    return [e for e in cells if not is_finished_episode(episode_folder(bags_root, cfg, e))]
+
+
+def remove_stale_staging(cells: List[Episode], bags_root, cfg) -> None:
+    """Drop the `.staging-*` leftovers of interrupted writes beside these cells (never a
+    finished bag). Only while no other process of this run writes there."""
+    for folder in {episode_folder(bags_root, cfg, e).parent for e in cells}:
+        remove_staging(folder)
+
+
+@functools.lru_cache(maxsize=None)
+def _checkpoint_sha256_of(path: str) -> str:
+    from act_policy_node.core.checkpoint import checkpoint_sha256
+
+    return checkpoint_sha256(path)
+
+
+class NodeManager:
+    """The sim process and the current policy process of a run, (re)started on demand; each
+    node holds the run's domain lock (`hold`) and dies with this process."""
+
+    def __init__(self, cfg, steps: int, env: Dict[str, str], logs: pathlib.Path, first_pose,
+                 hold: Tuple[int, ...] = ()):
+        self.cfg, self.steps, self.env, self.logs, self.hold = cfg, steps, env, logs, hold
+        self.first_pose = list(first_pose)
+        self.arms = {a.name: a for a in cfg.arms}
+        self.sim: Optional[NodeProcess] = None
+        self.policy: Optional[NodeProcess] = None
+        self.current = None
+        self.starts = 0
+        #: True until a node started last has served one whole episode: its first step may
+        #: include checkpoint loading, so it gets FIRST_STEP_TIMEOUT_S instead of HANG_TIMEOUT_S.
+        self.fresh = True
+
+    @property
+    def processes(self) -> List[NodeProcess]:
+        return [p for p in (self.sim, self.policy) if p is not None]
+
+    def use(self, arm_name: str, seed: int) -> None:
+        """Make sure the sim runs and the policy process serves (arm, seed)."""
+        if self.sim is None:
+            self.sim = NodeProcess("act_sim_node", "sim", {
+                "config": str(resolve_path(self.cfg.sim_config)), "task": self.cfg.task,
+                "episode_length_steps": self.steps, "initial_pose": self.first_pose},
+                self.logs / f"sim.{self.starts}.log", self.env, hold=self.hold)
+            self.starts += 1
+            self.fresh = True
+        if self.current != (arm_name, seed):
+            if self.policy is not None:
+                self.policy.stop()
+            arm = self.arms[arm_name]
+            kind = policy_kind(arm.policy)
+            self.policy = NodeProcess("act_policy_node", kind.executable,
+                                      kind.node_params(arm, seed, self.cfg.task, self.steps),
+                                      self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", self.env,
+                                      hold=self.hold)
+            self.starts += 1
+            self.fresh = True
+            self.current = (arm_name, seed)
+
+    def remember_shm(self) -> None:
+        for proc in self.processes:
+            proc.remember_shm()
+
+    def restart(self) -> None:
+        """Kill both (a dead or hung one and its partner, whose episode state is now stale);
+        the next `use` starts fresh ones. Orphaned shared-memory files are removed."""
+        for proc in self.processes:
+            proc.kill()
+        self.sim = self.policy = self.current = None
+
+    def stop(self) -> None:
+        for proc in self.processes:
+            proc.stop()
+        self.sim = self.policy = self.current = None
+
+
+def episode_record(cfg, suite, cell: Episode, steps: int, data: dict, sim_cfg, exp_hash: str,
+                   revision: str) -> dict:
+    """episode.json of one recorded episode (core/episode_record.py validates it)."""
+    arm = cfg.arm(cell.arm)
+    kind = policy_kind(arm.policy)
+    checkpoint = kind.checkpoint(arm, cell.seed)
+    rewards = [int(data["rewards"][k]["reward"]) for k in range(1, steps + 1)]
+    score = score_episode(rewards)
+    return make_episode_record(
+        format=FORMAT, experiment=cfg.name, experiment_hash=exp_hash, task=cfg.task,
+        arm=cell.arm, seed=cell.seed, pose_index=cell.pose_index,
+        initial_pose=[float(v) for v in suite["poses"][cell.pose_index]], pose_suite=cfg.pose_suite,
+        pose_suite_hash=suite["content_hash"], policy=arm.policy, checkpoint=checkpoint,
+        checkpoint_sha256=None if checkpoint is None else _checkpoint_sha256_of(str(resolve_path(checkpoint))),
+        execution=kind.execution_record(arm), n_action_steps=arm.n_action_steps,
+        ensemble_k=arm.ensemble_k, episode_length_steps=steps, code_revision=revision,
+        rewards=rewards, max_reward=score["max_reward"], success=score["success"],
+        stages_reached=score["stages_reached"], wall_time_s=data["wall_time_s"],
+        sim_episode_id=data["episode"], record_images=cfg.record_images,
+        record_every_k=cfg.record_every_k,
+        frame_sha256={cam: [hashes.get(k) for k in range(steps + 1)]
+                      for cam, hashes in data["frame_sha256"].items()},
+        sim_config=sim_cfg.to_dict())
+
+
+def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), attach: bool = False,
+                   progress: bool = True, clean_staging: bool = True) -> dict:
+    """Run every unfinished selected cell; returns {"grid", "skipped", "recorded", "bags"}
+    (+ "restarts" when nodes were restarted).
+
+    Without `attach`, claims a ROS domain, starts `act_sim_node sim` once and the policy
+    kind's node per (arm, seed); with `attach`, drives the nodes already running in the
+    current ROS_DOMAIN_ID (one arm and seed). `clean_staging=False` when other processes of
+    the same run may be writing beside these cells (workers: the parent cleaned up first).
+    The experiment record is checked (a different config under this name: ValueError) before
+    anything else happens, also when there is nothing to do.
+    """
+    from tqdm import tqdm
+
+    bags_root = pathlib.Path(bags_root)
+    folder = bags_root / cfg.name
+    check_experiment_record(cfg, folder)   # before anything else, also with nothing to do
+    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
+    steps = int(cfg.episode_length_steps or sim_cfg.episode_steps)
+    grid = selection.cells(cfg, suite)
+    todo = unfinished(grid, bags_root, cfg)
+    if clean_staging:
+        remove_stale_staging(todo, bags_root, cfg)   # leftovers of an interrupted run never count
+    summary = {"grid": len(grid), "skipped": len(grid) - len(todo), "recorded": 0, "bags": str(folder)}
+    if not todo:
+        return summary
+    write_experiment_record(cfg, folder)
+    env = dict(os.environ)
+    # Discovery stays on this host unless the user widened it on purpose (docs/interfaces.md).
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    lock: Optional[DomainLock] = None if attach else claim_ros_domain()
+    if lock is not None:
+        env["ROS_DOMAIN_ID"] = str(lock.domain)
+    # A context of its own: the runner can live in a process that also uses rclpy otherwise.
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
+    exp_hash, revision = experiment_hash(cfg), code_revision(mark_dirty=True)
+    nodes = NodeManager(cfg, steps, env, folder / "logs", suite["poses"][todo[0].pose_index],
+                        hold=() if lock is None else (lock.fileno(),))
+    try:
+        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context)
+        controller = Controller(recorder)
+        bar = tqdm(total=len(todo), desc=f"{cfg.name}", unit="ep", disable=not progress)
+        for e in todo:
+            pose = suite["poses"][e.pose_index]
+            for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
+                try:
+                    if not attach:
+                        nodes.use(e.arm, e.seed)
+                    first_step_s = FIRST_STEP_TIMEOUT_S if nodes.fresh else HANG_TIMEOUT_S
+                    data = run_episode(controller, pose, steps, nodes.processes, first_step_timeout_s=first_step_s,
+                                       on_connected=nodes.remember_shm)
+                    nodes.fresh = False
+                    break
+                except EpisodeFailed as exc:
+                    where = f"{e.arm} seed {e.seed} pose {e.pose_index}"
+                    if attempt == MAX_EPISODE_ATTEMPTS or attach:
+                        raise EpisodeFailed(f"{where}: failed {attempt} time(s), giving up; last: "
+                                            f"{' '.join(str(exc).split())[:300]}") from None
+                    bar.write(f"{where}: {' '.join(str(exc).split())[:200]}; discarded, restarting the "
+                              f"nodes and rerunning it (attempt {attempt + 1} of {MAX_EPISODE_ATTEMPTS})")
+                    summary["restarts"] = summary.get("restarts", 0) + 1
+                    if not isinstance(exc, IncompleteRecording):
+                        nodes.restart()
+                    recorder.clear()
+            record = episode_record(cfg, suite, e, steps, data, sim_cfg, exp_hash, revision)
+            messages = sorted(data["messages"], key=lambda m: m[2])
+            write_episode_bag(episode_folder(bags_root, cfg, e), messages, record)
+            summary["recorded"] += 1
+            bar.update(1)
+            bar.set_postfix(arm=e.arm, seed=e.seed, success=record["success"])
+        bar.close()
+    finally:
+        nodes.stop()
+        if context.ok():
+            context.shutdown()
+        if lock is not None:
+            lock.release()
+    return summary
