@@ -17,15 +17,14 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from . import stats
+from . import episode_stats, stats
+from .episode_record import (EPISODE_FILE, EpisodeRecordError, experiment_disagreements,
+                             read_episode_record, regular_file_problem)
 from .experiment import (episode_grid, load_experiment_record,
                          load_experiment_suite)
 from .scoring import N_STAGES, score_episode
 
-EPISODE_FORMAT = "act-episode/1"
 RESULTS_FORMAT = "act-results/1"
-EPISODE_KEYS = ("format", "experiment", "experiment_hash", "task", "arm", "seed", "pose_index",
-                "pose_suite_hash", "rewards", "max_reward")
 TASK_TITLES = {"transfer_cube": "Transfer Cube", "insertion": "Insertion"}
 
 
@@ -33,33 +32,43 @@ class ReportError(ValueError):
     """Nothing to report or an unreadable episode; the message is one line naming the path."""
 
 
-def collect_episodes(experiment_dir) -> List[Dict[str, Any]]:
-    """Every finished episode.json under `experiment_dir`, re-scored, in path order; folders
-    named '*.partial*' or starting with '.' (staging) are skipped.
+def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: None) -> List[Dict[str, Any]]:
+    """Every finished episode under `experiment_dir` that counts, re-scored, in path order.
 
-    Each returned dict is the file's content plus `score` (see `score_episode`) and `folder`
+    An episode counts when its folder holds a finished bag (episode.json with metadata.yaml
+    and its .mcap as regular files) and, where the folder's experiment.json is usable, the
+    folder is a cell of the experiment's grid named after the record and the record is the
+    experiment's (core/episode_record.experiment_disagreements: policy kind, checkpoint,
+    execution, episode length, record mode). Others are skipped with a warning naming them;
+    folders named '*.partial*' or starting with '.' (staging) are skipped silently.
+
+    Each returned dict is the record plus `score` (see `score_episode`) and `folder`
     (the episode folder relative to `experiment_dir`).
     Raises:
-        ReportError: a missing folder, unreadable JSON, wrong format, missing keys, a recorded
+        ReportError: a missing folder, an invalid record (core/episode_record.py), a recorded
             max_reward that disagrees with the rewards, or the same (arm, seed, pose) twice.
     """
     root = pathlib.Path(experiment_dir)
     if not root.is_dir():
         raise ReportError(f"{root}: no such experiment folder")
+    try:
+        exp_record, cfg = load_experiment_record(root)
+        grid = {tuple(c) for c in episode_grid(cfg, load_experiment_suite(cfg))}
+    except (ValueError, OSError):   # no usable experiment.json: every finished bag counts
+        exp_record, cfg, grid = None, None, None
     episodes, seen = [], {}
-    for path in sorted(root.rglob("episode.json")):
+    for path in sorted(root.rglob(EPISODE_FILE)):
         rel = path.relative_to(root)
         if any(".partial" in part or part.startswith(".") for part in rel.parts):
             continue  # unfinished: a '*.partial*' folder or a hidden staging folder
         try:
-            record = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise ReportError(f"{path}: unreadable episode record ({exc})") from None
-        if not isinstance(record, dict) or record.get("format") != EPISODE_FORMAT:
-            raise ReportError(f"{path}: not an {EPISODE_FORMAT} record")
-        missing = [key for key in EPISODE_KEYS if key not in record]
-        if missing:
-            raise ReportError(f"{path}: missing key(s) {', '.join(missing)}")
+            record = read_episode_record(path.parent)
+        except EpisodeRecordError as exc:
+            raise ReportError(str(exc)) from None
+        why = _not_counted(path.parent, rel.parent, record, cfg, exp_record, grid)
+        if why:
+            warn(f"{root}: {rel.parent} not counted: {why}")
+            continue
         try:
             score = score_episode(record["rewards"])
         except (TypeError, ValueError) as exc:
@@ -73,6 +82,24 @@ def collect_episodes(experiment_dir) -> List[Dict[str, Any]]:
         seen[key] = rel.parent
         episodes.append(dict(record, score=score, folder=str(rel.parent)))
     return episodes
+
+
+def _not_counted(folder: pathlib.Path, rel: pathlib.Path, record, cfg, exp_record, grid) -> Optional[str]:
+    """Why an episode folder does not count (None when it does); see `collect_episodes`."""
+    for name in ("metadata.yaml", record["bag"] or ".mcap"):
+        if regular_file_problem(folder / name):
+            return f"no finished bag ({name} {regular_file_problem(folder / name)})"
+    if cfg is None:
+        return None
+    cell = (record["arm"], record["seed"], record["pose_index"])
+    if rel.parts != (record["arm"], f"seed{record['seed']}", f"pose{record['pose_index']}"):
+        return f"the folder is not the cell {'/'.join(map(str, cell))} its record names"
+    if cell not in grid:
+        return f"{record['arm']}/seed{record['seed']}/pose{record['pose_index']} is not in the experiment's grid"
+    if record["experiment_hash"] != exp_record.get("experiment_hash"):
+        return "experiment_hash is not experiment.json's"
+    problems = experiment_disagreements(record, cfg, None, check_pose_suite=False)
+    return "; ".join(problems) if problems else None
 
 
 def _read_compare(experiment_dir: pathlib.Path) -> Optional[List[str]]:
@@ -164,7 +191,9 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
         except ValueError as exc:
             raise ReportError(f"{folder}: {exc}") from None
     return {"experiment": names[0], "task": tasks[0], "compare": chosen, "arms": arms,
-            "difference": difference, "provenance": _provenance(folder, cells, grid, warn)}
+            "difference": difference, "provenance": _provenance(folder, cells, grid, warn),
+            # issue 12: per-cell intervals and the pose-paired comparison (docs/statistics.md)
+            **episode_stats.episode_statistics(cells, chosen, difference, confidence)}
 
 
 def _warn_incomplete(folder, cells, warn) -> None:
@@ -238,7 +267,7 @@ def build_results(experiment_dirs: Sequence, compare=None, confidence: float = 0
     """
     per_task: Dict[str, Dict[str, Any]] = {}
     for folder in experiment_dirs:
-        episodes = collect_episodes(folder)
+        episodes = collect_episodes(folder, warn)
         if not episodes:
             raise ReportError(f"{folder}: no finished episodes (episode.json) to report")
         result = summarize_experiment(folder, episodes, compare, confidence, warn)
@@ -314,6 +343,7 @@ def render_markdown(results: Dict[str, Any]) -> str:
             ci_text = f"[{_pct(ci[0], True)}, {_pct(ci[1], True)}]" if ci else "-"
             lines.append(f"| {title} | {_pct(diff['mean'], True)} | {_pct(diff['sd'])} | "
                          f"{ci_text} | {diff['n_seeds']} | {per_seed_points(diff)} |")
+    lines += episode_stats.paired_markdown(results["tasks"], TASK_TITLES, results["confidence"])
     lines += ["", "## Per seed (success %, then stages 1-4 reached %)", "",
               "| Task | Arm | Seed | Episodes | Success | Stage 1 | Stage 2 | Stage 3 | Stage 4 |",
               "|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
@@ -323,6 +353,8 @@ def render_markdown(results: Dict[str, Any]) -> str:
                 stages = " | ".join(_pct(v) for v in cell["stage_reach_rates"])
                 lines.append(f"| {TASK_TITLES.get(task, task)} | {arm} | {seed} | "
                              f"{cell['n_episodes']} | {_pct(cell['success_rate'])} | {stages} |")
+    lines += episode_stats.cell_intervals_markdown(results["tasks"], TASK_TITLES,
+                                                   results["confidence"])
     lines += ["", "## Provenance", ""]
     for task, r in results["tasks"].items():
         p = r["provenance"]
