@@ -80,8 +80,10 @@ def _cmd_replay(args) -> int:
         result = render_episode_video(args.bag, args.video, rate=args.rate)
         print(f"{result['path']}: {result['frames']} frames ({result['stored']} camera images from "
               f"the bag, {result['rerendered']} re-rendered from /sim_state, "
-              f"{result['hash_mismatches']} differing from the recorded hashes)")
-        return 0 if not result["hash_mismatches"] else 1
+              f"{result['hash_mismatches']} differing from the recorded hashes, "
+              f"{result['stored_mismatches']} stored images differing from their recorded hash "
+              f"or the re-rendered frame)")
+        return 0 if not (result["hash_mismatches"] or result["stored_mismatches"]) else 1
     from .republish import republish_bag
 
     counts = republish_bag(args.bag, rate=args.rate)

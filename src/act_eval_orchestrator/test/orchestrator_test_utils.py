@@ -37,8 +37,10 @@ def write_yaml(path: pathlib.Path, values) -> pathlib.Path:
 
 def write_episode(experiment_dir: pathlib.Path, arm: str, seed: int, pose: int, rewards,
                   task: str = "transfer_cube", experiment: str = "ablation", folder=None,
-                  **extra) -> pathlib.Path:
-    """Write one episode.json the way the runner does (schema act-episode/1)."""
+                  bag_files: bool = True, **extra) -> pathlib.Path:
+    """Write one episode.json the way the runner does (schema act-episode/1), with every key
+    of core/episode_record.py, and (`bag_files`) stand-in metadata.yaml and .mcap files: the
+    report counts only finished bags but does not open them."""
     folder = experiment_dir / (folder or f"{arm}/seed{seed}/pose{pose}")
     folder.mkdir(parents=True, exist_ok=True)
     record = {
@@ -51,9 +53,16 @@ def write_episode(experiment_dir: pathlib.Path, arm: str, seed: int, pose: int, 
         "ensemble_k": 0.01, "episode_length_steps": len(rewards), "code_revision": "abc123",
         "rewards": list(rewards), "max_reward": max(rewards), "success": max(rewards) == 4,
         "stages_reached": [max(rewards) >= s for s in range(1, 5)], "wall_time_s": 1.0,
-        "bag": f"{folder.name}.mcap",
+        "bag": f"{folder.name}.mcap", "record_images": "every_k", "record_every_k": 20,
+        "sim_episode_id": 0, "frame_sha256": {},
+        "sim_config": {"task": task, "episode_length_steps": None, "human_length": False,
+                       "cameras": [], "image_height_px": 480, "image_width_px": 640,
+                       "render_shadows": False, "render_offscreen_samples": 0},
     }
     record.update(extra)
     path = folder / "episode.json"
     path.write_text(json.dumps(record))
+    if bag_files:
+        (folder / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+        (folder / record["bag"]).write_bytes(b"")
     return path

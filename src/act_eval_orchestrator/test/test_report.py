@@ -113,8 +113,9 @@ def write_experiment_record(folder):
     cfg = ExperimentConfig(
         name="ablation", task="transfer_cube", pose_indices=[0, 1, 2, 3],
         pose_suite=str(REPO_ROOT / "config/poses/transfer_cube_50.yaml"),
-        compare=["with_encoder", "without_encoder"],
-        arms=[{"name": a, "policy": "act", "checkpoints": {s: f"zoo/{a}_s{s}" for s in (0, 1, 2)}}
+        compare=["with_encoder", "without_encoder"], episode_length_steps=5,
+        arms=[{"name": a, "policy": "act", "n_action_steps": 100,
+               "checkpoints": {s: f"runs/{a}_s{s}/best" for s in (0, 1, 2)}}
               for a in ("with_encoder", "without_encoder")])
     (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
 

@@ -1,7 +1,11 @@
 """One episode bag read into per-step arrays, and the checks that need only the bag.
 
-`read_episode_bag` reads with rosbags (CDR deserialization only: nothing in a bag executes
-code); `check_structure` finds truncated, incomplete or doubled records and metadata that
+`check_storage` reads metadata.yaml (a small regular file, safe YAML) and refuses, before
+rosbags opens anything, storage features the harness never writes: compression (rosbags would
+inflate a zstd file into a temporary folder), other storage ids or versions, several files, a
+data file that is not a regular file (a FIFO would block the reader) or is not the one named in
+episode.json. `read_episode_bag` reads with rosbags (CDR deserialization only: nothing in a bag
+executes code); `check_structure` finds truncated, incomplete or doubled records and metadata that
 disagrees with the contents; `check_score` re-scores the recorded /reward messages against
 episode.json. Used by `core/audit.py`.
 """
@@ -10,13 +14,16 @@ from __future__ import annotations
 import collections
 import hashlib
 import json
+import os
 import pathlib
 import re
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
+import yaml
 
 from .bagfile import EPISODE_TOPIC, TYPESTORE
+from .episode_record import EpisodeRecordError, read_record_text, regular_file_problem
 from .scoring import score_episode
 
 STEP_NS = 20_000_000  # one control step (0.02 s) in ns: the stamp of step k is k * STEP_NS
@@ -41,6 +48,67 @@ def _step_of(stamp) -> Optional[int]:
 def _episode_of(frame_id: str) -> Optional[int]:
     m = re.fullmatch(r"episode_(\d+)", frame_id)
     return int(m.group(1)) if m else None
+
+
+#: What the harness writes (core/bagfile.py, rosbags' Writer): rosbag2 metadata version 9, one
+#: uncompressed MCAP file. Anything else is refused before the bag is opened.
+STORAGE_ID = "mcap"
+METADATA_VERSION = 9
+MAX_METADATA_BYTES = 1024 * 1024
+
+
+def check_storage(bag_dir, bag_name: Optional[str]) -> Tuple[Optional[Dict[str, Any]], List[Tuple[str, str]]]:
+    """metadata.yaml of `bag_dir` and (kind, message) problems with the bag's storage.
+
+    Args:
+        bag_dir: the episode folder.
+        bag_name: the .mcap file name episode.json records (its `bag`).
+    Returns:
+        (metadata mapping or None, problems); the bag may be opened only when problems is [].
+    Nothing but metadata.yaml is read; the data file is only lstat'ed.
+    """
+    folder = pathlib.Path(bag_dir)
+    path = folder / "metadata.yaml"
+    if not os.path.lexists(path):
+        return None, [("incomplete", "no metadata.yaml (not a finished rosbag2 bag)")]
+    try:
+        metadata = yaml.safe_load(read_record_text(path, MAX_METADATA_BYTES))
+    except EpisodeRecordError as exc:
+        return None, [("corrupt", f"metadata.yaml {str(exc).rsplit(': ', 1)[-1]}")]
+    except yaml.YAMLError:
+        return None, [("corrupt", "metadata.yaml is not valid YAML")]
+    info = metadata.get("rosbag2_bagfile_information") if isinstance(metadata, dict) else None
+    if not isinstance(info, dict):
+        return None, [("corrupt", "metadata.yaml has no rosbag2_bagfile_information mapping")]
+    out = []
+    if info.get("version") != METADATA_VERSION:
+        out.append(f"version {info.get('version')!r} (the harness writes {METADATA_VERSION})")
+    if info.get("storage_identifier") != STORAGE_ID:
+        out.append(f"storage_identifier {info.get('storage_identifier')!r} (the harness writes {STORAGE_ID})")
+    for key in ("compression_format", "compression_mode"):
+        if info.get(key) not in ("", None):
+            out.append(f"{key} {info.get(key)!r} (the harness writes uncompressed bags)")
+    paths = info.get("relative_file_paths")
+    files = info.get("files")
+    if not isinstance(paths, list) or len(paths) != 1 or not isinstance(paths[0], str):
+        out.append(f"relative_file_paths must name exactly one file "
+                   f"(has {len(paths) if isinstance(paths, list) else type(paths).__name__})")
+    elif paths[0] != bag_name or "/" in paths[0] or not paths[0].endswith(".mcap"):
+        out.append(f"relative_file_paths names {paths[0][:80]!r}, episode.json's bag is {bag_name!r}")
+    elif not isinstance(files, list) or len(files) != 1 or not isinstance(files[0], dict) \
+            or files[0].get("path") != paths[0]:
+        out.append("files must list exactly the one data file")
+    if out:
+        return None, [("corrupt", "metadata.yaml declares storage the harness never writes: " + "; ".join(out))]
+    others = sorted(p.name for p in folder.glob("*.mcap") if p.name != bag_name)
+    if others:
+        return None, [("corrupt", f"data file(s) besides {bag_name}: {', '.join(others[:3])}")]
+    problem = regular_file_problem(folder / bag_name)
+    if problem == "does not exist":
+        return None, [("incomplete", f"no .mcap file ({bag_name})")]
+    if problem:
+        return None, [("corrupt", f"{bag_name} {problem}; not opened")]
+    return metadata, []
 
 
 def read_episode_bag(bag_dir, keep_images: bool = False) -> Dict[str, Any]:
@@ -131,8 +199,11 @@ def check_structure(rec, episode: Dict[str, Any], metadata: Dict[str, Any]) -> L
     """(kind, message) for everything wrong with the bag's contents as a record of `episode`."""
     out: List[Tuple[str, str]] = [("corrupt", f"message {b}") for b in rec["bad"][:3]]
     info = (metadata or {}).get("rosbag2_bagfile_information") or {}
-    declared = {t["topic_metadata"]["name"]: int(t["message_count"])
-                for t in info.get("topics_with_message_count") or []}
+    try:
+        declared = {str(t["topic_metadata"]["name"]): int(t["message_count"])
+                    for t in info.get("topics_with_message_count") or []}
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return out + [("corrupt", "metadata.yaml topics_with_message_count is malformed")]
     if declared != dict(rec["counts"]):
         diff = {t: (declared.get(t), rec["counts"].get(t)) for t in set(declared) | set(rec["counts"])
                 if declared.get(t) != rec["counts"].get(t)}
@@ -181,7 +252,7 @@ def check_score(rec, episode: Dict[str, Any]) -> List[str]:
     recorded = [rec["rewards"].get(k, (None,))[0] for k in range(1, steps + 1)]
     out = []
     if recorded != list(episode["rewards"]):
-        first = next((k for k, (a, b) in enumerate(zip(recorded, episode["rewards"]), 1) if a != b),
+        first = next((k for k, (a, b) in enumerate(zip(recorded, episode["rewards"], strict=False), 1) if a != b),
                      min(len(recorded), len(episode["rewards"])) + 1)
         out.append(f"/reward differs from episode.json rewards, first at step {first} "
                    f"(bag {recorded[first - 1] if first <= len(recorded) else None}, "

@@ -8,7 +8,6 @@ last message on `/harness/episode` (std_msgs/String).
 """
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 import shutil
@@ -17,8 +16,9 @@ from typing import Dict, Iterable, List, Tuple
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from .episode_record import EPISODE_FILE, record_message_text, with_bag, write_episode_record
+
 EPISODE_TOPIC = "/harness/episode"
-EPISODE_FILE = "episode.json"
 STAGING_PREFIX = ".staging-"
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -47,12 +47,12 @@ def write_episode_bag(final_dir, messages: Iterable[RawMessage], episode: Dict) 
                 writer.write(connections[topic], int(log_time_ns), bytes(data))
                 last_time = max(last_time, int(log_time_ns))
             mcap_files = sorted(p.name for p in partial.glob("*.mcap"))
-            episode = dict(episode, bag=mcap_files[0] if mcap_files else None)
+            episode = with_bag(episode, mcap_files[0] if mcap_files else None)
             String = TYPESTORE.types["std_msgs/msg/String"]
             conn = writer.add_connection(EPISODE_TOPIC, "std_msgs/msg/String", typestore=TYPESTORE)
-            payload = json.dumps(episode, sort_keys=True)
+            payload = record_message_text(episode)
             writer.write(conn, last_time + 1, TYPESTORE.serialize_cdr(String(data=payload), "std_msgs/msg/String"))
-        (partial / EPISODE_FILE).write_text(json.dumps(episode, indent=1, sort_keys=True) + "\n")
+        write_episode_record(partial, episode)
         os.replace(partial, final_dir)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

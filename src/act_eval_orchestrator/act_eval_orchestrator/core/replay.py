@@ -4,20 +4,21 @@ Each control step k = 0..T becomes one frame: the cameras side by side, from the
 the image was stored, otherwise re-rendered from the recorded `/sim_state` (MuJoCo's
 mjSTATE_INTEGRATION state set on the sim core's model with `mj_setState`, then `mj_forward`,
 then the same renderer as the sim node), upscaled to at least 240 px high, under a text bar
-with arm, seed, pose, step and reward stage. Re-rendered frames are checked against the
-frame hashes in episode.json (rendering is deterministic, so they match).
+with arm, seed, pose, step and reward stage. Every frame of every step is also re-rendered and
+checked against the frame hashes in episode.json (rendering is deterministic, so they match),
+and every stored image against both its recorded hash and the re-rendered frame, so a bag
+with a painted-over image is reported, not shown as if it were the episode.
 """
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 from typing import Any, Callable, Dict, Optional
 
 import numpy as np
 
-from .bagcheck import BagReadError, read_episode_bag, sha256_hex
-from .bagfile import EPISODE_FILE
+from .bagcheck import BagReadError, check_storage, read_episode_bag, sha256_hex
+from .episode_record import read_episode_record
 
 MIN_HEIGHT_PX = 240   # frames are upscaled (nearest, integer factor) to at least this height
 BAR_HEIGHT_PX = 16    # text bar above the images
@@ -25,16 +26,12 @@ BLOCK_PX = 16         # video sides are padded to multiples of this (H.264 macro
 
 
 def load_episode(bag_dir) -> Dict[str, Any]:
-    """episode.json of a bag folder; ValueError (one line) if missing or malformed."""
-    path = pathlib.Path(bag_dir) / EPISODE_FILE
-    if not path.is_file():
-        raise ValueError(f"{bag_dir}: not an episode bag (no {EPISODE_FILE})")
-    try:
-        episode = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise ValueError(f"{path}: not valid JSON") from None
-    if not isinstance(episode, dict) or "sim_config" not in episode or "episode_length_steps" not in episode:
-        raise ValueError(f"{path}: not an episode record (no sim_config / episode_length_steps)")
+    """The validated episode record of a bag folder (core/episode_record.py); ValueError (one
+    line) if missing or malformed, or if its storage is not what the harness writes."""
+    episode = read_episode_record(bag_dir)
+    _, problems = check_storage(bag_dir, episode["bag"])
+    if problems:
+        raise ValueError(f"{bag_dir}: {problems[0][1]}")
     return episode
 
 
@@ -95,9 +92,11 @@ def render_episode_video(bag_dir, out_path, rate: float = 1.0,
                          progress: Optional[Callable[[int, int], None]] = None) -> Dict[str, Any]:
     """Write the episode in `bag_dir` as an mp4 at 50 * `rate` frames per second.
 
-    Returns {"frames", "stored", "rerendered", "hash_mismatches", "path"}: frames taken from
-    the bag, re-rendered from /sim_state, and re-rendered frames whose sha256 differs from
-    episode.json. Raises ValueError for a bag that is not a readable episode.
+    Returns {"frames", "stored", "rerendered", "hash_mismatches", "stored_mismatches", "path"}:
+    camera images taken from the bag, re-rendered from /sim_state (where none is stored),
+    re-rendered frames (all steps) whose sha256 differs from episode.json, and stored images
+    whose sha256 differs from episode.json's or whose pixels differ from the re-rendered frame.
+    Raises ValueError for a bag that is not a readable episode.
     """
     import imageio.v2 as imageio
 
@@ -113,32 +112,33 @@ def render_episode_video(bag_dir, out_path, rate: float = 1.0,
     arm = f"{episode.get('arm')} seed {episode.get('seed')} pose {episode.get('pose_index')}"
     caption_chars = len(f"{arm}  step {steps}/{steps}  reward 4 (max 4)")
     renderer = None
-    counts = {"frames": 0, "stored": 0, "rerendered": 0, "hash_mismatches": 0}
+    counts = {"frames": 0, "stored": 0, "rerendered": 0, "hash_mismatches": 0, "stored_mismatches": 0}
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     writer = imageio.get_writer(out_path, fps=50.0 * rate, codec="libx264", macro_block_size=1,
                                 ffmpeg_log_level="error")
+    cams = list(sim_config.get("cameras") or []) or ["top"]
+    want = {c: (episode["frame_sha256"].get(c) or []) for c in cams}
     try:
         for k in range(steps + 1):
-            cams = list(sim_config.get("cameras") or []) or ["top"]
             stored = {c: rec["images"].get(c, {}).get(k) for c in cams}
-            if any(v is None for v in stored.values()):
-                if k not in rec["sim_state"]:
-                    raise ValueError(f"{bag_dir}: step {k} has neither stored images nor a sim_state")
-                if renderer is None:
-                    renderer = StateRenderer(sim_config)
-                rendered = renderer.render(rec["sim_state"][k])
-                for c in cams:
-                    if stored[c] is None:
-                        stored[c] = rendered[c]
-                        counts["rerendered"] += 1
-                        want = (episode.get("frame_sha256") or {}).get(c) or []
-                        if k < len(want) and want[k] and want[k] != sha256_hex(rendered[c].tobytes()):
-                            counts["hash_mismatches"] += 1
-                    else:
-                        counts["stored"] += 1
-            else:
-                counts["stored"] += len(cams)
+            if k not in rec["sim_state"]:
+                raise ValueError(f"{bag_dir}: step {k} has no /sim_state to re-render")
+            if renderer is None:
+                renderer = StateRenderer(sim_config)
+            rendered = renderer.render(rec["sim_state"][k])
+            for c in cams:
+                digest = sha256_hex(rendered[c].tobytes())
+                if k < len(want[c]) and want[c][k] and want[c][k] != digest:
+                    counts["hash_mismatches"] += 1
+                if stored[c] is None:
+                    stored[c] = rendered[c]
+                    counts["rerendered"] += 1
+                    continue
+                counts["stored"] += 1
+                recorded = want[c][k] if k < len(want[c]) else None
+                if rec["frame_sha256"][c][k] != recorded or not np.array_equal(stored[c], rendered[c]):
+                    counts["stored_mismatches"] += 1
             reward, max_reward, _ = rec["rewards"].get(k, (0, 0, 0))
             caption = f"{arm}  step {k}/{steps}  reward {reward} (max {max_reward})"
             writer.append_data(compose_frame([stored[c] for c in cams], caption, caption_chars))

@@ -395,7 +395,7 @@ def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
     rng = np.random.default_rng(0)  # fixed jitter: the same results give the same picture
     fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 2.4 * len(panels), 3.6),
                              sharey=True, squeeze=False)
-    for ax, (title, by_arm) in zip(axes[0], panels):
+    for ax, (title, by_arm) in zip(axes[0], panels, strict=False):
         for x, arm in enumerate(arms):
             if arm not in by_arm:
                 continue
