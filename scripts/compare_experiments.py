@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""Are two recordings of one experiment the same? (refactors must not change what is recorded)
+
+    python scripts/compare_experiments.py bags_before/scripted_transfer_cube bags/scripted_transfer_cube
+
+Compares, for every episode folder <arm>/seed<k>/pose<i> of either side:
+- episode.json, key by key, apart from the fields that describe the run rather than the
+  episode (VOLATILE_KEYS: wall time, code revision, the sim's episode counter);
+- the bag's messages topic by topic: the same number, in the same order, with the same
+  serialized CDR bytes (log times are wall-clock and are not compared); `/harness/episode`
+  is compared as episode.json is;
+- results.json apart from its provenance block's code revision, when both sides have one.
+Prints one line per difference and `IDENTICAL (...)` or `DIFFERENT (...)`; exit 0 / 1 / 2 (bad input).
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import pathlib
+import sys
+
+from rosbags.rosbag2 import Reader
+
+#: Fields of episode.json that say how and when the episode ran, not what happened in it.
+VOLATILE_KEYS = ("wall_time_s", "code_revision", "sim_episode_id")
+HARNESS_TOPIC = "/harness/episode"
+
+
+def episode_folders(exp_dir: pathlib.Path) -> dict:
+    """{"arm/seedK/poseI": folder} for the finished episode folders (episode.json present)."""
+    return {str(p.parent.relative_to(exp_dir)): p.parent for p in sorted(exp_dir.glob("*/seed*/pose*/episode.json"))}
+
+
+def _stable(record: dict) -> dict:
+    return {k: v for k, v in record.items() if k not in VOLATILE_KEYS}
+
+
+def read_topics(folder: pathlib.Path) -> dict:
+    """{topic: [payload, ...]} in log order; /harness/episode parsed and made stable."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    topics = collections.defaultdict(list)
+    with Reader(folder) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic == HARNESS_TOPIC:
+                text = store.deserialize_cdr(raw, conn.msgtype).data
+                topics[conn.topic].append(_stable(json.loads(text)))
+            else:
+                topics[conn.topic].append(bytes(raw))
+    return topics
+
+
+def compare_episode(a: pathlib.Path, b: pathlib.Path) -> list:
+    out = []
+    ea, eb = (_stable(json.loads((f / "episode.json").read_text())) for f in (a, b))
+    for key in sorted(set(ea) | set(eb)):
+        if ea.get(key, "<absent>") != eb.get(key, "<absent>"):
+            out.append(f"episode.json {key} differs")
+    ta, tb = read_topics(a), read_topics(b)
+    for topic in sorted(set(ta) | set(tb)):
+        ma, mb = ta.get(topic, []), tb.get(topic, [])
+        if len(ma) != len(mb):
+            out.append(f"{topic}: {len(ma)} vs {len(mb)} messages")
+            continue
+        first = next((i for i, (x, y) in enumerate(zip(ma, mb)) if x != y), None)
+        if first is not None:
+            out.append(f"{topic}: message {first} differs")
+    return out
+
+
+def compare_results(a: pathlib.Path, b: pathlib.Path) -> list:
+    ra, rb = a / "results.json", b / "results.json"
+    if not (ra.is_file() and rb.is_file()):
+        return []
+    da, db = json.loads(ra.read_text()), json.loads(rb.read_text())
+    for d in (da, db):
+        for key in ("provenance",):
+            block = d.get(key)
+            if isinstance(block, dict):
+                block.pop("code_revision", None)
+                block.pop("code_revisions", None)
+    return [] if da == db else ["results.json differs (apart from the code revision)"]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("a", type=pathlib.Path)
+    parser.add_argument("b", type=pathlib.Path)
+    args = parser.parse_args(argv)
+    for d in (args.a, args.b):
+        if not d.is_dir():
+            print(f"compare_experiments: error: {d}: no such folder", file=sys.stderr)
+            return 2
+    fa, fb = episode_folders(args.a), episode_folders(args.b)
+    problems = [f"{rel}: only in {args.a if rel in fa else args.b}" for rel in sorted(set(fa) ^ set(fb))]
+    for rel in sorted(set(fa) & set(fb)):
+        problems += [f"{rel}: {p}" for p in compare_episode(fa[rel], fb[rel])]
+    problems += compare_results(args.a, args.b)
+    for line in problems:
+        print(line)
+    both = len(set(fa) & set(fb))
+    print(f"{'DIFFERENT' if problems else 'IDENTICAL'} ({both} episodes compared, {len(problems)} differences)")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
