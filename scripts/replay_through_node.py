@@ -26,6 +26,7 @@ def main() -> int:
     parser.add_argument("--config", default="config/sim_cpu.yaml")
     args = parser.parse_args()
     from act_sim_node.core.hdf5_io import read_episode
+    from act_sim_node.core.rewards import is_success
 
     try:
         ep = read_episode(args.episode)
@@ -67,9 +68,9 @@ def main() -> int:
         max_reward = final.get("max_reward", -1)
         print(f"  {task}: {len(actions)} lockstep steps in {elapsed:.1f} s "
               f"({len(actions) / elapsed:.0f} steps/s), max reward {max_reward} "
-              f"({'success' if max_reward == 4 else 'failure'}), "
+              f"({'success' if is_success(max_reward) else 'failure'}), "
               f"joint states identical to the recording: {'yes' if identical else 'NO'}")
-        return 0 if identical and max_reward == 4 else 1
+        return 0 if identical and is_success(max_reward) else 1
     finally:
         client.close()
         rclpy.shutdown()

@@ -19,7 +19,9 @@ from act_sim_node.core import scenes
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.demos import scripted_joint_targets
 from act_sim_node.core.poses import sample_initial_pose
+from act_sim_node.core.rewards import is_success
 from act_sim_node.core.sim import AlohaEESim, AlohaSim
+from act_sim_node.core.tasks import get_task, task_names
 
 DEFAULT_SETTINGS = ['solimp="0.9 0.95 0.001"', 'solimp="0.95 0.99 0.001"', 'solimp="0.8 0.9 0.001"',
                     'solref="0.02 1" solimp="0.9 0.95 0.001"', 'solimp="0.9 0.99 0.001"']
@@ -42,18 +44,18 @@ def main() -> None:
     args = parser.parse_args()
     print(f"{'weld setting':45s} {'task':14s} {'replays kept':>13s} {'EE reward 4':>12s}")
     for weld in args.settings:
-        for task in ("insertion", "transfer_cube"):
+        for task in sorted(task_names()):   # insertion first, as the table in docs/deviations.md
             ee, joint = ee_sim_with_weld(task, weld), AlohaSim(SimConfig(task=task, cameras=[]))
             rng = np.random.default_rng(0)
             kept = ee_ok = 0
             for _ in range(args.episodes):
                 pose = sample_initial_pose(task, rng)
-                targets, ee_max = scripted_joint_targets(ee, task, pose, 400)
+                targets, ee_max = scripted_joint_targets(ee, task, pose, get_task(task).episode_length_steps)
                 joint.reset(pose)
                 for target in targets:
                     obs = joint.step(target)
-                kept += obs.max_reward == 4
-                ee_ok += ee_max == 4
+                kept += is_success(obs.max_reward)
+                ee_ok += is_success(ee_max)
             print(f"{weld:45s} {task:14s} {kept:>6d}/{args.episodes:<6d} {ee_ok:>5d}/{args.episodes}", flush=True)
 
 

@@ -25,7 +25,7 @@ class SimConfig:
     """Settings of one simulated ALOHA task.
 
     Attributes:
-        task: a registered task name (tasks.task_names(): "transfer_cube", "insertion").
+        task: a registered task name (tasks.task_names(): transfer_cube (default), insertion).
         episode_length_steps: control steps per episode; None = the task's registered length
             (Task.episode_length_steps: 400 for both tasks; Task.human_episode_length_steps
             when `human_length`: 400 for transfer_cube, 500 for insertion).
@@ -36,7 +36,7 @@ class SimConfig:
         render_offscreen_samples: offscreen multisampling (stock 4, fastest 0).
     """
 
-    task: str = "transfer_cube"
+    task: str = task_names()[0]   # the first registered task: transfer_cube
     episode_length_steps: Optional[int] = None
     human_length: bool = False
     cameras: List[str] = dataclasses.field(default_factory=lambda: ["top"])
