@@ -95,6 +95,8 @@ def cluster_bootstrap_ci(diffs: Sequence[np.ndarray], confidence: float = 0.95,
     every drawn seed j, P_j poses with replacement from that seed's P_j pairs, and computes
         theta_b = (1/S) sum_k mean(resampled d of the k-th drawn seed).
     The interval is the (a/2, 1 - a/2) quantiles of theta_1..theta_B (a = 1 - confidence).
+    A seed's P_j draws are taken as multinomial counts over its distinct values (d has at most
+    three: -1, 0, +1), the same distribution as drawing indices, in O(levels) per draw.
 
     Args:
         diffs: S arrays, (P_s,) paired differences d_sp of seed s (see `pose_differences`).
@@ -113,9 +115,10 @@ def cluster_bootstrap_ci(diffs: Sequence[np.ndarray], confidence: float = 0.95,
     for j, values in enumerate(arrays):
         where = chosen == j
         count = int(where.sum())
-        if count:
-            picks = rng.integers(0, values.size, size=(count, values.size))  # pose draws
-            seed_means[where] = values[picks].mean(axis=1)
+        if count:   # P_j draws with replacement = multinomial counts over the distinct values
+            levels, freq = np.unique(values, return_counts=True)
+            counts = rng.multinomial(values.size, freq / values.size, size=count)
+            seed_means[where] = counts @ levels / values.size
     theta = seed_means.mean(axis=1)                                    # (B,)
     alpha = 1.0 - confidence
     low, high = np.quantile(theta, [alpha / 2.0, 1.0 - alpha / 2.0])
