@@ -148,3 +148,23 @@ def test_field_errors(root, edit, needle):
     values = experiment_values(root, "config/poses/cube.yaml")
     edit(values)
     assert needle in _error(root, values)
+
+
+def test_an_arm_holds_one_execution_config_built_from_its_yaml_keys(root):
+    from act_policy_node.core.execution import ExecutionConfig
+
+    values = experiment_values(root, "config/poses/cube.yaml")
+    values["arms"][0].update(execution="chunked", n_action_steps=25)
+    values["arms"][1].pop("execution", None)
+    values["arms"][1].pop("ensemble_k", None)
+    cfg = load_experiment(_write(root, values), root=root)
+    assert cfg.arms[0].execution_config == ExecutionConfig("chunked", 25, 0.01)
+    assert cfg.arms[1].execution_config == ExecutionConfig()          # its one default
+    assert (cfg.arms[0].execution, cfg.arms[0].n_action_steps) == ("chunked", 25)
+    record = cfg.to_dict()["arms"][0]
+    assert {k: record[k] for k in ("execution", "n_action_steps", "ensemble_k")} == {
+        "execution": "chunked", "n_action_steps": 25, "ensemble_k": 0.01}
+    values["arms"][0]["ensemble_k"] = float("nan")
+    assert "arm with_encoder: ensemble_k must be a finite number" in _error(root, values)
+    values["arms"][0].update(ensemble_k=0.01, execution="open_loop")
+    assert "arm with_encoder: execution must be one of" in _error(root, values)

@@ -23,6 +23,7 @@ in the config (and in its hash), so the hash does not depend on where the checko
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -33,6 +34,7 @@ from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
 
 import yaml
 
+from act_policy_node.core.execution import MODES, ExecutionConfig
 from act_sim_node.core.constants import EPISODE_LENGTH_STEPS
 from act_sim_node.core.poses import check_task
 
@@ -40,7 +42,7 @@ from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
 
 POLICIES = policy_names()
-EXECUTIONS = ("chunked", "temporal_ensemble")
+EXECUTIONS = MODES   # the execution modes (act_policy_node.core.execution)
 RECORD_IMAGE_MODES = ("all", "every_k", "none")
 # Folder-safe: starts with a letter or digit, then letters, digits, '_', '-', '.'.
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -65,7 +67,10 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-@dataclasses.dataclass
+_UNSET = object()
+
+
+@dataclasses.dataclass(init=False)
 class ArmConfig:
     """One arm: a policy and how its actions are executed, with one checkpoint per seed.
 
@@ -73,43 +78,77 @@ class ArmConfig:
         name: folder-safe label (bags/<experiment>/<name>/seed<k>/...).
         policy: a kind of core/policy_kinds.py: "act" (a trained checkpoint) or "scripted"
             (the waypoint planner).
-        execution: "chunked" (run n_action_steps of each chunk, then query again) or
-            "temporal_ensemble" (query every step, average overlapping chunks).
-        n_action_steps: env steps executed per chunk in chunked mode; None = the chunk size.
-        ensemble_k: temporal ensemble weight exp(-k * i), i = 0 the oldest prediction.
+        execution_config: how chunks become commands (act_policy_node's ExecutionConfig: mode,
+            n_action_steps, ensemble_k), built from the arm's YAML keys `execution`,
+            `n_action_steps` and `ensemble_k`, which keep ExecutionConfig's defaults when left out.
         device: torch device for the policy ("cpu", "cuda", "cuda:N").
         checkpoints: {training seed: checkpoint path without extension} (kinds that need a
             checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
         seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
             by default.
+
+    `execution`, `n_action_steps` and `ensemble_k` stay readable as attributes (the mode
+    string and the two numbers) for callers of the earlier flat fields.
     """
 
     name: str
-    policy: str = "act"
-    execution: str = "chunked"
-    n_action_steps: Optional[int] = None
-    ensemble_k: float = 0.01
-    device: str = "cpu"
-    checkpoints: Dict[int, str] = dataclasses.field(default_factory=dict)
-    seeds: Optional[List[int]] = None
+    policy: str
+    execution_config: ExecutionConfig
+    device: str
+    checkpoints: Dict[int, str]
+    seeds: Optional[List[int]]
 
-    def __post_init__(self):
+    #: An arm's keys in experiment configs and in experiment.json (`to_dict`).
+    KEYS = ("name", "policy", "execution", "n_action_steps", "ensemble_k", "device", "checkpoints",
+            "seeds")
+
+    def __init__(self, name: str, policy: str = "act", execution: Any = _UNSET,
+                 n_action_steps: Any = _UNSET, ensemble_k: Any = _UNSET, device: str = "cpu",
+                 checkpoints: Optional[Dict[int, str]] = None, seeds: Optional[List[int]] = None):
+        """`execution` is a mode string (with `n_action_steps` / `ensemble_k` beside it, as in
+        the YAML) or an ExecutionConfig (then without them)."""
+        self.name, self.policy, self.device = name, policy, device
+        self.checkpoints = {} if checkpoints is None else checkpoints
+        self.seeds = seeds
         _check_safe_name(self.name, "arms.name")
         where = f"arm {self.name}"
         if self.policy not in POLICIES:
             raise ExperimentError(f"{where}: policy={self.policy!r}, expected one of {POLICIES}")
-        if self.execution not in EXECUTIONS:
-            raise ExperimentError(
-                f"{where}: execution={self.execution!r}, expected one of {EXECUTIONS}")
-        if self.n_action_steps is not None:
-            if not _is_int(self.n_action_steps) or self.n_action_steps < 1:
-                raise ExperimentError(f"{where}: n_action_steps must be a positive integer")
-            if self.execution != "chunked":
-                raise ExperimentError(f"{where}: n_action_steps applies to execution=chunked "
-                                      f"only (temporal_ensemble queries every step)")
-        if isinstance(self.ensemble_k, bool) or not isinstance(self.ensemble_k, (int, float)):
-            raise ExperimentError(f"{where}: ensemble_k must be a number")
-        self.ensemble_k = float(self.ensemble_k)
+        if isinstance(execution, ExecutionConfig):
+            if n_action_steps is not _UNSET or ensemble_k is not _UNSET:
+                raise ExperimentError(f"{where}: give n_action_steps and ensemble_k inside the "
+                                      f"ExecutionConfig")
+            self.execution_config = execution
+        else:
+            given = {k: v for k, v in (("mode", execution), ("n_action_steps", n_action_steps),
+                                       ("ensemble_k", ensemble_k)) if v is not _UNSET}
+            try:
+                self.execution_config = ExecutionConfig(**given)
+            except ValueError as exc:
+                raise ExperimentError(f"{where}: {exc}") from None
+        self._check()
+
+    @property
+    def execution(self) -> str:
+        """The execution mode, "chunked" or "temporal_ensemble" (= execution_config.mode)."""
+        return self.execution_config.mode
+
+    @property
+    def n_action_steps(self) -> Optional[int]:
+        return self.execution_config.n_action_steps
+
+    @property
+    def ensemble_k(self) -> float:
+        return self.execution_config.ensemble_k
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The arm as plain data under its YAML keys (KEYS), as experiment.json stores it."""
+        return {"name": self.name, "policy": self.policy, **self.execution_config.to_record(),
+                "device": self.device, "checkpoints": dict(self.checkpoints),
+                "seeds": None if self.seeds is None else list(self.seeds)}
+
+    def _check(self) -> None:
+        where = f"arm {self.name}"
         if not isinstance(self.device, str) or not re.match(r"^(cpu|cuda(:\d+)?)$", self.device):
             raise ExperimentError(f"{where}: device={self.device!r}, expected cpu or cuda[:N]")
         if not isinstance(self.checkpoints, dict):
@@ -240,8 +279,10 @@ class ExperimentConfig:
         raise KeyError(name)
 
     def to_dict(self) -> Dict[str, Any]:
-        """The resolved config (defaults filled in) as plain data."""
-        return dataclasses.asdict(self)
+        """The resolved config (defaults filled in) as plain data (arms under their YAML keys)."""
+        out = {f.name: copy.deepcopy(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        out["arms"] = [arm.to_dict() for arm in self.arms]
+        return out
 
     @classmethod
     def from_record(cls, record: Dict[str, Any]) -> "ExperimentConfig":
@@ -269,7 +310,7 @@ def resolve_path(path: str, root=None) -> pathlib.Path:
 
 
 def _build(cls, values: Dict[str, Any], source: str):
-    known = {f.name for f in dataclasses.fields(cls)}
+    known = set(getattr(cls, "KEYS", None) or (f.name for f in dataclasses.fields(cls)))
     unknown = sorted(map(str, set(values) - known))
     if unknown:
         raise ExperimentError(f"{source}: unknown key(s) {', '.join(unknown)}; known keys are "
