@@ -6,6 +6,7 @@
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
+    act-eval plan bags/NAME --effect 0.05 [--power 0.8]   # or --baseline P --seed-sd S
 
 Errors (bad config, existing output, nothing to report) print one line and exit with status 2.
 """
@@ -153,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--rate", type=float, default=1.0,
                         help="playback speed (1.0 = as recorded; the video runs at 50*rate fps)")
     replay.set_defaults(handler=_cmd_replay)
+
+    from .plan import add_plan_parser   # `plan` lives in plan.py (issue 12)
+    add_plan_parser(sub)
     return parser
 
 
