@@ -31,8 +31,10 @@ class EpisodeRecorder(Node):
 
     Messages whose (episode, step) does not parse (frame id, stamp, or the first values of
     `reward` - exactly 5 - and `sim_state`), that cannot be deserialized, whose step is beyond
-    `max_step` or whose episode is beyond the MAX_EPISODES_KEPT kept ones are dropped: counted
-    per kind in `drops.counts` and logged once per kind (and at 10, 100, ...).
+    `max_step`, whose episode is beyond the MAX_EPISODES_KEPT kept ones, or (with `max_step`)
+    that exceed an episode's budget of twice one message per topic and step are dropped:
+    counted per kind in `drops.counts` and logged once per kind (and at 10, 100, ...). The
+    runner then sees the episode incomplete, or its bag fails the audit, as for any lost message.
 
     Args:
         cameras: camera topics to record.
@@ -82,6 +84,9 @@ class EpisodeRecorder(Node):
                 return self.drops.drop("step beyond the episode", f"{resolved} step {step} > {self.max_step}")
             if not self._admit(episode):
                 return
+            if self.max_step < stamps.MAX_STEP and len(self.messages[episode]) >= \
+                    2 * (self.max_step + 1) * len(self.subscriptions_by_topic):
+                return self.drops.drop("episode over its message budget", f"episode {episode}, {resolved}")
             self.last_activity = time.monotonic()
             self.seen[episode][resolved].add(step)
             if keep_fn is None or keep_fn(msg, episode, step):
