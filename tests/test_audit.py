@@ -2,8 +2,9 @@
 experiment through real processes (a scripted arm and a tiny trained ACT arm, 2 poses, 30
 steps, every frame stored); the audit passes on it, with --repolicy too; then copies of it are
 tampered with (one command, one reward, the pose, a truncated .mcap, a deleted episode, an
-episode duplicated under another pose name) and each must fail with the right kind of
-problem. Replay writes an mp4 from stored and from re-rendered frames, and republishes a bag."""
+episode duplicated under another pose name, bags that are not the experiment's, another
+policy's commands in a bag without images, records of the wrong type) and each must fail with
+the right kind of problem. Replay writes an mp4 from stored and from re-rendered frames, and republishes a bag."""
 import argparse
 import json
 import pathlib
@@ -175,17 +176,115 @@ def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     assert by_bag[("scripted/seed0/pose1", "repolicy")].startswith("step 20:")
 
 
-def test_repolicy_needs_every_frame(recorded, tmp_path):
+def patch_record(folder: pathlib.Path, bag_too: bool = True, **changes) -> None:
+    """Change episode.json fields; with `bag_too` also inside the bag (/harness/episode), as a
+    forger would, so the two still agree."""
+    path = folder / "episode.json"
+    episode = json.loads(path.read_text())
+    episode.update(changes)
+    path.write_text(json.dumps(episode, indent=1, sort_keys=True))
+    if bag_too:
+        rewrite_bag(folder, lambda topic, msg: "keep")
+
+
+def change_experiment(exp_dir: pathlib.Path, **changes) -> str:
+    """Rewrite experiment.json with `changes` and its new hash; returns the hash."""
+    from act_eval_orchestrator.core.experiment import ExperimentConfig, experiment_hash
+
+    path = exp_dir / "experiment.json"
+    values = {k: v for k, v in json.loads(path.read_text()).items() if k != "experiment_hash"}
+    values.update(changes)
+    new_hash = experiment_hash(ExperimentConfig(**values))
+    path.write_text(json.dumps({"experiment_hash": new_hash, **values}, indent=1, sort_keys=True) + "\n")
+    return new_hash
+
+
+def bags_of(exp_dir: pathlib.Path):
+    return sorted(p.parent for p in exp_dir.glob("*/seed*/pose*/episode.json"))
+
+
+def test_repolicy_without_images_catches_another_policy(recorded, tmp_path, capsys):
+    """Re-policy runs in closed loop on re-simulated frames: an experiment recorded with
+    record_images=none passes it, and a scripted bag dressed up as the ACT arm's (every field
+    patched to the experiment's) passes everything but it. A dirty revision is a note only."""
     copy = tampered_copy(recorded, tmp_path)
-    rewrite_bag(copy / "act/seed0/pose1",
-                lambda topic, msg: "drop" if topic.startswith("/camera/") and step_of(msg) % 2 else "keep")
-    for folder in (copy / "act/seed0/pose1",):
-        episode = json.loads((folder / "episode.json").read_text())
-        episode.update(record_images="every_k", record_every_k=2)
-        (folder / "episode.json").write_text(json.dumps(episode))
+    new_hash = change_experiment(copy, record_images="none")
+    dirty = "0123456789abcdef0123456789abcdef01234567-dirty"
+    for folder in bags_of(copy):
+        patch_record(folder, bag_too=False, record_images="none", experiment_hash=new_hash,
+                     code_revision=dirty)
+        rewrite_bag(folder, lambda topic, msg: "drop" if topic.startswith("/camera/") else "keep")
     report = audit_experiment(copy, repolicy=True)
-    messages = [p.message for p in report.problems if p.bag == "act/seed0/pose1"]
-    assert any("record_images=all" in m for m in messages), report.problems
+    assert report.problems == [] and report.summary["repolicy_checked"] == 4
+    assert report.summary["dirty"] == 4
+    forged = copy / "act/seed0/pose0"
+    act_record = json.loads((forged / "episode.json").read_text())
+    shutil.rmtree(forged)
+    shutil.copytree(copy / "scripted/seed0/pose0", forged)
+    patch_record(forged, **{k: act_record[k] for k in ("arm", "policy", "checkpoint", "checkpoint_sha256",
+                                                        "execution", "n_action_steps", "ensemble_k")})
+    assert audit_experiment(copy).problems == []      # the bag is self-consistent ...
+    assert cli.main(["audit", str(copy), "--repolicy"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert any(line.startswith("repolicy   act/seed0/pose0: step 0: recorded command differs") for line in out), out
+    assert "note: 4 bag(s) were recorded from a checkout with uncommitted changes" in "\n".join(out)
+    assert "FAIL: 3 of 4 bag(s) pass" in out[-1]
+
+
+def test_bags_that_are_not_the_experiments_fail(recorded, tmp_path, capsys):
+    """Checked against experiment.json, not against themselves: a scripted bag in the ACT arm's
+    folder (only arm and checkpoint patched), a bag with no cameras; records of the wrong type
+    are per-bag findings and the audit still ends with its summary; the report leaves the
+    foreign bags out and names them."""
+    from act_eval_orchestrator.core.report import build_results
+
+    copy = tampered_copy(recorded, tmp_path)
+    act_record = json.loads((copy / "act/seed0/pose0/episode.json").read_text())
+    shutil.rmtree(copy / "act/seed0/pose0")
+    shutil.copytree(copy / "scripted/seed0/pose0", copy / "act/seed0/pose0")
+    patch_record(copy / "act/seed0/pose0", arm="act", checkpoint=act_record["checkpoint"])
+    no_cams = copy / "scripted/seed0/pose1"
+    episode = json.loads((no_cams / "episode.json").read_text())
+    patch_record(no_cams, bag_too=False, frame_sha256={},
+                 sim_config=dict(episode["sim_config"], cameras=[]))
+    rewrite_bag(no_cams, lambda topic, msg: "drop" if topic.startswith("/camera/") else "keep")
+    warnings = []
+    results = build_results([copy], warn=warnings.append)["tasks"]["transfer_cube"]
+    assert results["arms"]["act"]["per_seed"][0]["n_episodes"] == 1
+    assert results["arms"]["scripted"]["per_seed"][0]["n_episodes"] == 1
+    assert any("act/seed0/pose0 not counted: policy" in w for w in warnings), warnings
+    assert any("scripted/seed0/pose1 not counted: sim_config" in w for w in warnings), warnings
+    bad = {"pose10": {"sim_config": "top"}, "pose11": {"sim_config": dict(episode["sim_config"], fps=5)},
+           "pose12": {"episode_length_steps": "abc"}, "pose13": {"episode_length_steps": 10**12},
+           "pose14": {"seed": -1}}
+    for name, changes in bad.items():
+        shutil.copytree(copy / "scripted/seed0/pose0", copy / "scripted/seed0" / name)
+        patch_record(copy / "scripted/seed0" / name, bag_too=False, **changes)
+    report = audit_experiment(copy)
+    by_bag = {}
+    for p in report.problems:
+        by_bag.setdefault(p.bag, set()).add(p.kind)
+    assert by_bag.pop("act/seed0/pose0") >= {"experiment"}
+    assert by_bag.pop("scripted/seed0/pose1") >= {"experiment"}
+    assert by_bag == {f"scripted/seed0/{n}": {"metadata"} for n in bad}, report.problems
+    assert report.summary["passed"] == 2 and report.summary["resimulated"] == 2
+    assert cli.main(["audit", str(copy)]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert "episode_length_steps must be an integer" in "\n".join(out)
+    assert out[-1].startswith("audit aud: FAIL: 2 of 9 bag(s) pass")
+
+
+def test_a_longer_episode_than_the_experiments_fails(recorded, tmp_path):
+    """Bags of 30 steps under an experiment of 20 (only experiment_hash patched in them)."""
+    copy = tampered_copy(recorded, tmp_path)
+    new_hash = change_experiment(copy, episode_length_steps=20)
+    for folder in bags_of(copy):
+        patch_record(folder, experiment_hash=new_hash)
+    report = audit_experiment(copy)
+    assert {(p.bag, p.kind) for p in report.problems} >= {(str(f.relative_to(copy)), "experiment")
+                                                          for f in bags_of(copy)}
+    assert all("episode_length_steps: recorded 30, the experiment's is 20" in p.message
+               for p in report.problems if p.kind == "experiment")
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
@@ -212,6 +311,22 @@ def test_replay_writes_a_video_from_stored_and_rerendered_frames(recorded, tmp_p
     result = render_episode_video(copy, tmp_path / "rerendered.mp4")
     assert result["rerendered"] == STEPS + 1 and result["hash_mismatches"] == 0
     assert len([f for f in imageio.get_reader(tmp_path / "rerendered.mp4")]) == STEPS + 1
+
+
+def test_replay_reports_a_painted_over_stored_frame(recorded, tmp_path, capsys):
+    copy = tmp_path / "pose0"
+    shutil.copytree(recorded / "act/seed0/pose0", copy)
+
+    def paint(topic, msg):
+        if topic.startswith("/camera/") and step_of(msg) == 7:
+            msg.data = msg.data.copy()
+            msg.data[:] = 255
+            return "changed"
+        return "keep"
+    rewrite_bag(copy, paint)
+    assert cli.main(["replay", str(copy), "--video", str(tmp_path / "painted.mp4")]) == 1
+    out = capsys.readouterr().out
+    assert "0 differing from the recorded hashes, 1 stored images differing" in out, out
 
 
 def test_replay_publish_republishes_every_message(recorded):

@@ -3,7 +3,7 @@
     act-eval poses --task transfer_cube --count 50 --seed 1000 --out config/poses/NAME.yaml
     act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
     act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
-    act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR] [--compare ARM_A ARM_B]
+    act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
     act-eval plan bags/NAME --effect 0.05 [--power 0.8]   # or --baseline P --seed-sd S
@@ -35,13 +35,14 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .core.report import build_results, write_report
+    from .core.report import build_results, check_output_folder, write_report
 
     def warn(message: str) -> None:
         print(f"act-eval report: warning: {message}", file=sys.stderr)
 
     results = build_results(args.dirs, compare=args.compare, warn=warn)
     out = pathlib.Path(args.out) if args.out else pathlib.Path(args.dirs[0])
+    check_output_folder(results, out, force=args.force)
     json_path, md_path, png_path = write_report(results, out)
     print(md_path.read_text(encoding="utf-8").split("\n## Per seed")[0].rstrip())
     print(f"\nreport: {md_path}\nresults: {json_path}\nplot: {png_path}")
@@ -127,7 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="score finished episodes and compare arms")
     report.add_argument("dirs", nargs="+", help="experiment folders bags/<experiment>, one per "
                                                 "task")
-    report.add_argument("--out", default=None, help="output folder (default: the first DIR)")
+    report.add_argument("--out", default=None, help="output folder (default: the first DIR); "
+                                                    "refused if it holds other experiments' results")
+    report.add_argument("--force", action="store_true",
+                        help="overwrite the results in --out even if they are of other experiments")
     report.add_argument("--compare", nargs=2, default=None, metavar=("ARM_A", "ARM_B"),
                         help="difference reported = ARM_A minus ARM_B (default: the "
                              "experiment's compare)")

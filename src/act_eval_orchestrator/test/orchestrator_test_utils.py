@@ -4,6 +4,8 @@ import pathlib
 
 import yaml
 
+from act_sim_node.core.config import load_sim_config
+
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[3]
 
 
@@ -54,11 +56,10 @@ def write_episode(experiment_dir: pathlib.Path, arm: str, seed: int, pose: int, 
         "rewards": list(rewards), "max_reward": max(rewards), "success": max(rewards) == 4,
         "stages_reached": [max(rewards) >= s for s in range(1, 5)], "wall_time_s": 1.0,
         "bag": f"{folder.name}.mcap", "record_images": "every_k", "record_every_k": 20,
-        "sim_episode_id": 0, "frame_sha256": {},
-        "sim_config": {"task": task, "episode_length_steps": None, "human_length": False,
-                       "cameras": [], "image_height_px": 480, "image_width_px": 640,
-                       "render_shadows": False, "render_offscreen_samples": 0},
+        "sim_episode_id": 0,
+        "sim_config": load_sim_config(REPO_ROOT / "config/sim_cpu.yaml", {"task": task}).to_dict(),
     }
+    record["frame_sha256"] = {cam: [None] * (len(rewards) + 1) for cam in record["sim_config"]["cameras"]}
     record.update(extra)
     path = folder / "episode.json"
     path.write_text(json.dumps(record))

@@ -184,3 +184,36 @@ def test_unpaired_seed_warns_and_is_left_out(tmp_path):
     results = build_results([folder], warn=warnings.append)
     assert results["tasks"]["transfer_cube"]["difference"]["per_seed"] == {0: 0.5, 1: 0.25}
     assert len(warnings) == 1 and "the difference uses the seeds both have" in warnings[0]
+
+
+def test_only_finished_bags_of_the_grid_count(tmp_path, capsys):
+    """A bag-less episode.json, one outside the grid and one of another arm's settings are left
+    out and named; the grid's finished bags are reported as before."""
+    folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
+    write_experiment_record(folder)
+    write_episode(folder, "with_encoder", 0, 9, SUCCESS)                    # pose 9: not in the grid
+    (folder / "without_encoder/seed0/pose0/pose0.mcap").unlink()            # bag-less
+    write_episode(folder, "without_encoder", 1, 0, SUCCESS, n_action_steps=50)  # other settings
+    assert main(["report", str(folder)]) == 0
+    err = capsys.readouterr().err
+    assert "with_encoder/seed0/pose9 not counted: with_encoder/seed0/pose9 is not in the experiment's grid" in err
+    assert "without_encoder/seed0/pose0 not counted: no finished bag (pose0.mcap does not exist)" in err
+    assert "without_encoder/seed1/pose0 not counted: n_action_steps: recorded 50" in err
+    cells = json.loads((folder / "results.json").read_text())["tasks"]["transfer_cube"]["arms"]
+    assert cells["with_encoder"]["per_seed"]["0"]["n_episodes"] == 4
+    assert cells["without_encoder"]["per_seed"]["0"]["n_episodes"] == 3
+    assert cells["without_encoder"]["per_seed"]["1"]["n_episodes"] == 3
+
+
+def test_report_refuses_to_overwrite_another_experiments_results(tmp_path, capsys):
+    cube = make_experiment(tmp_path / "cube", CUBE_SUCCESSES)
+    other = make_experiment(tmp_path / "other", CUBE_SUCCESSES, name="other")
+    assert main(["report", str(cube)]) == 0 and main(["report", str(cube)]) == 0   # its own: fine
+    before = (cube / "results.json").read_bytes()
+    capsys.readouterr()
+    assert main(["report", str(other), "--out", str(cube)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds results of ablation, not of other" in err and "--force" in err
+    assert (cube / "results.json").read_bytes() == before
+    assert main(["report", str(other), "--out", str(cube), "--force"]) == 0
+    assert json.loads((cube / "results.json").read_text())["experiments"] == ["other"]

@@ -12,6 +12,7 @@ Rates are fractions in results.json and percent in results.md and the plot.
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -39,7 +40,7 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
     and its .mcap as regular files) and, where the folder's experiment.json is usable, the
     folder is a cell of the experiment's grid named after the record and the record is the
     experiment's (core/episode_record.experiment_disagreements: policy kind, checkpoint,
-    execution, episode length, record mode). Others are skipped with a warning naming them;
+    execution, episode length, record mode, sim config and cameras). Others are skipped with a warning naming them;
     folders named '*.partial*' or starting with '.' (staging) are skipped silently.
 
     Each returned dict is the record plus `score` (see `score_episode`) and `folder`
@@ -56,6 +57,7 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
         grid = {tuple(c) for c in episode_grid(cfg, load_experiment_suite(cfg))}
     except (ValueError, OSError):   # no usable experiment.json: every finished bag counts
         exp_record, cfg, grid = None, None, None
+    sim_config = _experiment_sim_config(cfg)
     episodes, seen = [], {}
     for path in sorted(root.rglob(EPISODE_FILE)):
         rel = path.relative_to(root)
@@ -65,7 +67,7 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
             record = read_episode_record(path.parent)
         except EpisodeRecordError as exc:
             raise ReportError(str(exc)) from None
-        why = _not_counted(path.parent, rel.parent, record, cfg, exp_record, grid)
+        why = _not_counted(path.parent, rel.parent, record, cfg, exp_record, grid, sim_config)
         if why:
             warn(f"{root}: {rel.parent} not counted: {why}")
             continue
@@ -84,7 +86,21 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
     return episodes
 
 
-def _not_counted(folder: pathlib.Path, rel: pathlib.Path, record, cfg, exp_record, grid) -> Optional[str]:
+def _experiment_sim_config(cfg) -> Optional[Dict[str, Any]]:
+    """The experiment's SimConfig as episode records hold it; None if not loadable."""
+    if cfg is None:
+        return None
+    from act_sim_node.core.config import load_sim_config
+
+    from .experiment import resolve_path
+    try:
+        return load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task}).to_dict()
+    except (ValueError, OSError):
+        return None
+
+
+def _not_counted(folder: pathlib.Path, rel: pathlib.Path, record, cfg, exp_record, grid,
+                 sim_config) -> Optional[str]:
     """Why an episode folder does not count (None when it does); see `collect_episodes`."""
     for name in ("metadata.yaml", record["bag"] or ".mcap"):
         if regular_file_problem(folder / name):
@@ -98,7 +114,7 @@ def _not_counted(folder: pathlib.Path, rel: pathlib.Path, record, cfg, exp_recor
         return f"{record['arm']}/seed{record['seed']}/pose{record['pose_index']} is not in the experiment's grid"
     if record["experiment_hash"] != exp_record.get("experiment_hash"):
         return "experiment_hash is not experiment.json's"
-    problems = experiment_disagreements(record, cfg, None, check_pose_suite=False)
+    problems = experiment_disagreements(record, cfg, sim_config, check_pose_suite=False)
     return "; ".join(problems) if problems else None
 
 
@@ -418,6 +434,32 @@ def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def check_output_folder(results: Dict[str, Any], out_dir, force: bool = False) -> None:
+    """Refuse (ReportError) to write `results` into a folder holding other results: its
+    results.json must be of the same experiments (or absent, with no results.md / .png);
+    `force` skips the check."""
+    out = pathlib.Path(out_dir)
+    if force:
+        return
+    json_path = out / "results.json"
+    if os.path.lexists(json_path):
+        try:
+            old = json.loads(json_path.read_text(encoding="utf-8"))
+            old_experiments = old.get("experiments") if isinstance(old, dict) else None
+        except (OSError, ValueError):
+            old_experiments = None
+        if old_experiments == results["experiments"]:
+            return
+        what = (f"results of {', '.join(map(str, old_experiments))}" if isinstance(old_experiments, list)
+                else "a results.json that is not a readable report")
+    elif any(os.path.lexists(out / name) for name in ("results.md", "results.png")):
+        what = "results.md / results.png without a results.json"
+    else:
+        return
+    raise ReportError(f"{out} holds {what}, not of {', '.join(results['experiments'])}; "
+                      f"choose another --out, or pass --force to overwrite them")
 
 
 def write_report(results: Dict[str, Any], out_dir) -> Tuple[pathlib.Path, ...]:
