@@ -21,7 +21,7 @@ def score_episode(rewards: Sequence[int]) -> Dict[str, Any]:
         rewards: (T,) integer rewards in 0..4, entry t being the reward after command t.
     Returns:
         max_reward: int, the maximum over the episode.
-        success: bool, max_reward == 4.
+        success: bool, is_success(max_reward): max_reward reaches MAX_REWARD (4).
         stages_reached: [bool] * 4, entry s-1 true when stage s (reward >= s) was reached.
         first_step_of_stage: [int | None] * 4, the first step t (0-based) whose reward >= s.
     Raises:
