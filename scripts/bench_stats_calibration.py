@@ -30,7 +30,6 @@ import time
 
 import numpy as np
 from scipy import optimize, special
-from scipy import stats as scipy_stats
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src/act_eval_orchestrator"))
