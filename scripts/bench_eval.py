@@ -45,7 +45,7 @@ def main() -> int:
     parser.add_argument("--sim-config", default=str(ROOT / "config/sim_cpu.yaml"))
     args = parser.parse_args()
     from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
-    from act_eval_orchestrator.runner import run_main
+    from act_eval_orchestrator.runner import RunRequest, run_main
     from act_policy_node.core.inference import ActPolicy
     from act_sim_node.core.config import load_sim_config
 
@@ -59,7 +59,8 @@ def main() -> int:
     sim = make_sim("transfer_cube", load_sim_config(args.sim_config), args.steps)
     print(f"checkpoint {checkpoint}, {args.episodes} episode(s) of {args.steps} steps, Transfer Cube, "
           f"sim config {pathlib.Path(args.sim_config).name}")
-    print(f"{'execution':18s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} {'ROS episodes/min':>17s}")
+    print(f"{'execution':18s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
+          f"{'ROS episodes/min':>17s}")
     for mode in ("chunked", "temporal_ensemble"):
         policy = ActPolicy(checkpoint, execution=mode)
         local = [rollout_in_process(sim, policy, pose, args.steps)["wall_time_s"] for pose in poses]
@@ -70,8 +71,7 @@ def main() -> int:
                          "checkpoints": {0: str(checkpoint)}}]}
         exp_path = tmp / f"{mode}.yaml"
         exp_path.write_text(json.dumps(exp))
-        run_main(argparse.Namespace(config=str(exp_path), bags=str(tmp / "bags"), set=[], attach=False,
-                                    arm=None, seed=None, quiet=True, no_report=True))
+        run_main(RunRequest(config=exp_path, bags_root=tmp / "bags", progress=False, report=False))
         ros = [json.loads(p.read_text())["wall_time_s"]
                for p in sorted((tmp / "bags" / f"bench_{mode}").glob("*/seed0/pose*/episode.json"))]
         lo, ro = float(np.mean(local)), float(np.mean(ros))

@@ -1,6 +1,5 @@
 """A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
 pose, checkpoint, execution mode), for 10 poses of each task."""
-import argparse
 import json
 
 import numpy as np
@@ -9,7 +8,7 @@ import torch
 
 from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
-from act_eval_orchestrator.runner import run_main
+from act_eval_orchestrator.runner import RunRequest, run_main
 from act_policy_node.core.inference import ActPolicy
 from act_sim_node.core.config import load_sim_config
 from nodeproc import ROOT
@@ -31,8 +30,8 @@ def test_ten_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, exec
            "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none",
            "arms": [{"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)}}]}
     (tmp_path / "exp.yaml").write_text(json.dumps(exp))
-    assert run_main(argparse.Namespace(config=str(tmp_path / "exp.yaml"), bags=str(tmp_path / "bags"), set=[],
-                                       attach=False, arm=None, seed=None, quiet=True, no_report=True)) == 0
+    assert run_main(RunRequest(config=tmp_path / "exp.yaml", bags_root=tmp_path / "bags", progress=False,
+                               report=False)) == 0
     torch.set_num_threads(1)
     policy = ActPolicy(checkpoint, execution=execution)
     sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
@@ -49,7 +48,8 @@ def test_ten_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, exec
                 step = (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 20_000_000
                 by_topic[topic][step] = np.array(m.position)
         np.testing.assert_array_equal(np.stack([by_topic["/joint_states"][k] for k in range(STEPS + 1)]), local["qpos"])
-        np.testing.assert_array_equal(np.stack([by_topic["/joint_command"][k] for k in range(STEPS)]), local["commands"])
+        commands = np.stack([by_topic["/joint_command"][k] for k in range(STEPS)])
+        np.testing.assert_array_equal(commands, local["commands"])
         assert meta["rewards"] == local["rewards"].tolist()
         # and the full simulator state at the end
         np.testing.assert_array_equal(by_topic["/sim_state"][STEPS], sim.full_state())

@@ -103,7 +103,7 @@ def test_bags_read_with_the_mcap_library(experiment):
     with open(mcap_file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         counts = {}
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == "/joint_states":
                 assert len(decoded.position) == 14
@@ -143,7 +143,7 @@ def test_ros_rollout_equals_the_in_process_rollout(experiment):
                            n_action_steps=arm.get("n_action_steps"))
         local = rollout_in_process(sim, policy, meta["initial_pose"], STEPS)
         recorded = {}
-        for topic, _, _, m in read_bag_messages(d, topics=["/joint_states"]):
+        for _topic, _, _, m in read_bag_messages(d, topics=["/joint_states"]):
             recorded[(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) // 20_000_000] = np.array(m.position)
         np.testing.assert_array_equal(np.stack([recorded[k] for k in range(STEPS + 1)]), local["qpos"])
         assert local["rewards"].tolist() == meta["rewards"]

@@ -118,7 +118,12 @@ def test_interrupted_orchestrator_leaves_complete_bags_and_a_rerun_finishes(tmp_
     assert outcome(bags) == ref_episodes
     results = json.loads((bags / "faults/results.json").read_text())
     drop = ("generated", "provenance", "created", "wall_time_s")
-    assert {k: v for k, v in results.items() if k not in drop} == {k: v for k, v in ref_results.items() if k not in drop}
+
+    def kept(r):   # the code revision moves when commits land while the test runs
+        for task in r.get("tasks", {}).values():
+            task.get("provenance", {}).pop("code_revisions", None)
+        return {k: v for k, v in r.items() if k not in drop}
+    assert kept(results) == kept(ref_results)
 
 
 def test_an_episode_that_keeps_failing_stops_the_run_with_a_clear_error(tmp_path):

@@ -68,7 +68,8 @@ def test_kill_9_of_the_runner_takes_its_nodes_and_frees_the_domain_only_then(tmp
                 assert not [p.pid for p in nodes if alive(p)], "domain free while a node still runs"
                 lock.release()
                 break
-            assert time.time() - killed < 10, f"nodes still running 10 s after kill -9: {[p.pid for p in nodes if alive(p)]}"
+            left = [p.pid for p in nodes if alive(p)]
+            assert time.time() - killed < 10, f"nodes still running 10 s after kill -9: {left}"
             time.sleep(0.05)
         assert not [p for p in nodes if alive(p)]
     finally:

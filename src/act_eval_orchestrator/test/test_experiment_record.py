@@ -31,7 +31,8 @@ def test_hash_and_record_unchanged(tmp_path, name):
     path = write_experiment_record(cfg, tmp_path / "bags" / cfg.name)
     assert path.read_text() == entry["experiment_json"]
     record, again = load_experiment_record(path.parent)
-    assert record == json.loads(json.dumps(experiment_record(cfg))) and again == cfg and experiment_hash(again) == experiment_hash(cfg)
+    assert record == json.loads(json.dumps(experiment_record(cfg)))
+    assert again == cfg and experiment_hash(again) == experiment_hash(cfg)
 
 
 def test_every_checked_in_config_is_covered():
