@@ -167,7 +167,7 @@ def test_long_and_non_ascii_frame_ids_on_observations_are_dropped(driven):
         msg = messages.joint_state_msg(1, 0, np.zeros(14), np.zeros(14), np.zeros(14))
         msg.header.frame_id = frame_id
         rig.pubs["joint_states"].publish(msg)
-    assert wait_for(lambda: f"[malformed joint_states: 1 so far" in rig.policy.log(), 10, rig.spin), \
+    assert wait_for(lambda: "[malformed joint_states: 1 so far" in rig.policy.log(), 10, rig.spin), \
         rig.policy.log()
     assert wait_for(lambda: rig.recorder.drops.counts["malformed /joint_states"] >= len(HOSTILE_FRAME_IDS),
                     10, rig.spin)

@@ -51,11 +51,11 @@ def test_reset_to_pose_then_lockstep_matches_in_process_core(sim):
         assert len(msg.position) == len(msg.velocity) == len(msg.effort) == 14
         np.testing.assert_array_equal(np.array(msg.position), expected.qpos)
         np.testing.assert_array_equal(np.array(msg.velocity), expected.qvel)
-        assert wait_for(lambda: ("top", 1, k) in client.images, 5, client.spin)
+        assert wait_for(lambda k=k: ("top", 1, k) in client.images, 5, client.spin)
         image = convert.image_to_array(client.images[("top", 1, k)])
         assert image.shape == (H, W, 3)
         np.testing.assert_array_equal(image, expected.images["top"])
-        assert wait_for(lambda: (1, k) in client.states, 5, client.spin)
+        assert wait_for(lambda k=k: (1, k) in client.states, 5, client.spin)
         np.testing.assert_array_equal(client.states[(1, k)], core.full_state())
         client.send(1, k, command)
         expected = core.step(command)

@@ -107,7 +107,7 @@ def reward_from_values(values: Sequence[Any]) -> Optional[Dict[str, int]]:
     rest = [_bounded_int(v, 2**31 - 1) for v in items[2:]]
     if key is None or None in rest or rest[2] not in (0, 1):
         return None
-    return dict(zip(REWARD_FIELDS, (key[0], key[1], *rest)))
+    return dict(zip(REWARD_FIELDS, (key[0], key[1], *rest), strict=True))
 
 
 def _plain(value: Any) -> Any:
