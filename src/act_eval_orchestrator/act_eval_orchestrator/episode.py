@@ -120,8 +120,12 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
         seen_steps = len(recorder.rewards.get(episode, {}))
         limit = first_step_timeout_s if seen_steps <= 1 else step_timeout_s
         if time.monotonic() - recorder.last_activity > limit:
+            # A policy that fails on a step stays up (it logs and counts the failure), so the
+            # nodes' last log lines are the only word of why nothing moves.
+            logs = "; ".join(f"{p.name}: {' | '.join(p.log_tail(2).splitlines())}" for p in processes)
             raise EpisodeFailed(f"no progress for {limit} s at step {seen_steps - 1} of episode "
-                                f"{episode}; missing {recorder.missing(episode, steps)}")
+                                f"{episode}; last log lines: {logs}; missing "
+                                f"{ {t: s[:5] for t, s in recorder.missing(episode, steps).items()} }")
     data = recorder.take(episode)
     data.update(episode=episode, wall_time_s=round(time.monotonic() - started, 3))
     return data

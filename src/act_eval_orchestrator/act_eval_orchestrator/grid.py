@@ -219,7 +219,8 @@ def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), at
     nodes = NodeManager(cfg, steps, env, folder / "logs", suite["poses"][todo[0].pose_index],
                         hold=() if lock is None else (lock.fileno(),))
     try:
-        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context)
+        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context,
+                                   max_step=steps)
         controller = Controller(recorder)
         bar = tqdm(total=len(todo), desc=f"{cfg.name}", unit="ep", disable=not progress)
         for e in todo:

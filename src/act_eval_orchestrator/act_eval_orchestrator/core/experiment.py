@@ -35,8 +35,7 @@ from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
 import yaml
 
 from act_policy_node.core.execution import MODES, ExecutionConfig
-from act_sim_node.core.constants import EPISODE_LENGTH_STEPS
-from act_sim_node.core.poses import check_task
+from act_sim_node.core.tasks import get_task
 
 from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
@@ -215,7 +214,7 @@ class ExperimentConfig:
     def __post_init__(self):
         _check_safe_name(self.name, "name")
         try:
-            check_task(self.task)
+            get_task(self.task)
         except ValueError as exc:
             raise ExperimentError(f"task: {exc}") from None
         for field in ("pose_suite", "sim_config"):
@@ -229,7 +228,7 @@ class ExperimentConfig:
                 raise ExperimentError("pose_indices must be 'all' or a non-empty list of "
                                       "distinct integers >= 0")
         if self.episode_length_steps is None:
-            self.episode_length_steps = EPISODE_LENGTH_STEPS[self.task]
+            self.episode_length_steps = get_task(self.task).episode_length_steps
         if not _is_int(self.episode_length_steps) or self.episode_length_steps < 1:
             raise ExperimentError("episode_length_steps must be a positive integer")
         if self.record_images not in RECORD_IMAGE_MODES:

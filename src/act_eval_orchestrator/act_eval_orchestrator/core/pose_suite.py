@@ -24,8 +24,8 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import yaml
 
-from act_sim_node.core.poses import (PoseError, check_task, sample_initial_poses,
-                                     validate_initial_pose)
+from act_sim_node.core.poses import PoseError, sample_initial_poses, validate_initial_pose
+from act_sim_node.core.tasks import get_task
 
 SUITE_FORMAT = "act-pose-suite/1"
 SAMPLER_NAME = "original ACT ranges"
@@ -58,7 +58,7 @@ def generate_pose_suite(task: str, count: int, seed: int) -> Dict[str, Any]:
         SuiteError: unknown task, count < 1 or a non-integer seed.
     """
     try:
-        check_task(task)
+        get_task(task)
     except ValueError as exc:
         raise SuiteError(str(exc)) from None
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
@@ -148,7 +148,7 @@ def load_pose_suite(path, expected_task: Optional[str] = None) -> Dict[str, Any]
         raise SuiteError(f"{path}: missing key(s) {', '.join(missing)}")
     task = suite["task"]
     try:
-        check_task(task)
+        get_task(task)
     except ValueError as exc:
         raise SuiteError(f"{path}: {exc}") from None
     if expected_task is not None and task != expected_task:
