@@ -103,11 +103,24 @@ def hand_experiment(tmp_path, n_bags=4):
     return exp
 
 
+def zstd_mcap(path):
+    """An MCAP file whose one chunk is zstd-compressed (the harness writes uncompressed ones)."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start()
+        channel = writer.register_channel("/x", "cdr", writer.register_schema("s", "ros2msg", b""))
+        writer.add_message(channel, 0, b"\0" * 100_000, 0)
+        writer.finish()
+
+
 def test_storage_the_harness_never_writes_is_refused_unopened(tmp_path):
-    exp = hand_experiment(tmp_path)
+    exp = hand_experiment(tmp_path, n_bags=5)
+    zstd_mcap(exp / "scripted/seed0/pose4/pose4.mcap")
     # pose0: a FIFO in place of the .mcap; pose1: zstd file compression declared, and its data
     # file a FIFO too, so a reader that opened it would block; pose2: another storage id;
-    # pose3: two data files.
+    # pose3: two data files; pose4: zstd-compressed MCAP chunks.
     (exp / "scripted/seed0/pose0/pose0.mcap").unlink()
     os.mkfifo(exp / "scripted/seed0/pose0/pose0.mcap")
     meta = exp / "scripted/seed0/pose1/metadata.yaml"
@@ -130,8 +143,9 @@ def test_storage_the_harness_never_writes_is_refused_unopened(tmp_path):
     assert "compression_format 'zstd'" in found["scripted/seed0/pose1"].message
     assert "storage_identifier 'sqlite3'" in found["scripted/seed0/pose2"].message
     assert "exactly one file" in found["scripted/seed0/pose3"].message
+    assert "chunks compressed with zstd" in found["scripted/seed0/pose4"].message
     assert {p.kind for p in report.problems} == {"corrupt"}
-    assert report.summary["bags"] == 4 and report.summary["failed"] == 4
+    assert report.summary["bags"] == 5 and report.summary["failed"] == 5
 
 
 def test_wrong_typed_records_are_per_bag_findings(tmp_path):

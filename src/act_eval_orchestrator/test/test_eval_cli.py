@@ -60,10 +60,12 @@ def test_core_imports_no_ros():
             "import act_eval_orchestrator.core.pose_suite, act_eval_orchestrator.core.experiment\n"
             "import act_eval_orchestrator.core.scoring, act_eval_orchestrator.core.stats\n"
             "import act_eval_orchestrator.core.report, act_eval_orchestrator.cli\n"
+            "import act_eval_orchestrator.core.episode_record, act_eval_orchestrator.core.policy_kinds\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'torch', 'mujoco')]\n"
             "assert not bad, bad\n")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO_ROOT / "src/act_sim_node"), str(REPO_ROOT / "src/act_eval_orchestrator")]))
+        [str(REPO_ROOT / "src/act_sim_node"), str(REPO_ROOT / "src/act_policy_node"),
+         str(REPO_ROOT / "src/act_eval_orchestrator")]))
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                             text=True, timeout=60)
     assert result.returncode == 0, result.stderr[-400:]

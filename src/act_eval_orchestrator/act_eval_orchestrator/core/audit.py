@@ -266,8 +266,12 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
     except ExperimentError as exc:
         problems.append(Problem(".", "provenance", f"grid not checkable: {exc}"))
         grid = set()
-    if repolicy or any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
-        import torch  # noqa: F401  (checkpoints need the policy core: torch before MuJoCo)
+    if any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
+        # Checkpoints need the policy core, imported in full before MuJoCo loads OSMesa: torch
+        # and torchvision (which pulls in triton) after OSMesa crash the process (see
+        # act_policy_node.core), and the experiment module imports act_policy_node.core early.
+        import torch  # noqa: F401
+        import act_policy_node.core.inference  # noqa: F401
     auditor = Auditor(exp_dir, record, cfg, repolicy=repolicy, root=root)
     claims: Dict[tuple, List[str]] = collections.defaultdict(list)
     failed = set()

@@ -108,7 +108,26 @@ def check_storage(bag_dir, bag_name: Optional[str]) -> Tuple[Optional[Dict[str, 
         return None, [("incomplete", f"no .mcap file ({bag_name})")]
     if problem:
         return None, [("corrupt", f"{bag_name} {problem}; not opened")]
+    compressed = _compressed_chunks(folder / bag_name)
+    if compressed:
+        return None, [("corrupt", f"{bag_name}: {compressed} (the harness writes uncompressed chunks)")]
     return metadata, []
+
+
+def _compressed_chunks(path: pathlib.Path) -> Optional[str]:
+    """Why the MCAP file's chunks are not as the harness writes them (uncompressed, listed in
+    the summary), read from the summary section only: no chunk is decompressed."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception as exc:  # noqa: BLE001  (the mcap reader raises many types for bad bytes)
+        return f"no readable MCAP summary ({type(exc).__name__})"
+    if summary is None:
+        return "no MCAP summary section"
+    kinds = sorted({c.compression for c in summary.chunk_indexes if c.compression})
+    return f"chunks compressed with {', '.join(kinds)}" if kinds else None
 
 
 def read_episode_bag(bag_dir, keep_images: bool = False) -> Dict[str, Any]:
