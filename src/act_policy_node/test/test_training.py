@@ -79,3 +79,25 @@ def test_worker_processes_do_not_change_the_run(tiny_data, tmp_path, tiny_cfg):
     Trainer(cfg.replace(num_workers=1), tiny_data, tmp_path / "w1", progress=False).run()
     a, b = (_weights(tmp_path / d / "final.safetensors") for d in ("w0", "w1"))
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_dirty_checkout_is_recorded_with_the_one_spelling(tmp_path, monkeypatch):
+    """Checkpoints record `<sha>-dirty` (act_sim_node.core.provenance's spelling, as the
+    runner and demos) when tracked files are modified; a clean checkout as the bare sha."""
+    import re
+    import subprocess
+
+    from act_policy_node.core.checkpoint import code_revision
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(repo)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    (repo / "f.txt").write_text("a")
+    subprocess.run([*git, "add", "f.txt"], check=True)
+    subprocess.run([*git, "commit", "-qm", "x"], check=True)
+    monkeypatch.setenv("ACT_HARNESS_ROOT", str(repo))
+    clean = code_revision()
+    assert re.fullmatch(r"[0-9a-f]{40}", clean)
+    (repo / "f.txt").write_text("b")
+    assert code_revision() == clean + "-dirty"

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from act_sim_node.core.provenance import code_revision as _shared_code_revision
@@ -69,18 +69,26 @@ def code_revision() -> str:
     return _shared_code_revision(mark_dirty=True)
 
 
-def checkpoint_sha256(path) -> str:
-    weights, sidecar = checkpoint_paths(path)
+def _sha256_of(*paths: Path) -> str:
     h = hashlib.sha256()
-    for p in (weights, sidecar):
+    for p in paths:
         with open(p, "rb") as f:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
 
 
-def save_checkpoint(path, model: ACT, norm: NormStats, provenance: dict) -> Path:
-    """Write weights + sidecar (each atomically). Returns the weights path."""
+def checkpoint_sha256(path) -> str:
+    """The checkpoint's identity: sha256 over the bytes of <stem>.safetensors + <stem>.json."""
+    return _sha256_of(*checkpoint_paths(path))
+
+
+def save_checkpoint(path, model: ACT, norm: NormStats, provenance: dict,
+                    record_weights_sha256: bool = False) -> Path:
+    """Write weights + sidecar (each atomically). Returns the weights path.
+
+    With `record_weights_sha256` the sidecar's provenance also gets `weights_sha256`, the
+    sha256 of the weights file just written (the trainer's `last`, checked on resume)."""
     weights, sidecar = checkpoint_paths(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
@@ -93,6 +101,8 @@ def save_checkpoint(path, model: ACT, norm: NormStats, provenance: dict) -> Path
         "provenance": provenance,
     }
     _atomic_write(weights, lambda p: save_file(state, str(p), metadata={"format": FORMAT}))
+    if record_weights_sha256:
+        meta["provenance"] = {**provenance, "weights_sha256": _sha256_of(weights)}
     _atomic_write(sidecar, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))
     return weights
 
@@ -120,23 +130,78 @@ def read_weights(weights: Path, device="cpu") -> dict:
         raise CheckpointError(f"{weights}: not a readable safetensors file ({msg})") from None
 
 
-def check_state_matches(model: torch.nn.Module, state: dict, where: str) -> None:
-    """Raise CheckpointError naming the first key/shape mismatch between model and state."""
-    want = model.state_dict()
-    missing = sorted(set(want) - set(state))
-    unexpected = sorted(set(state) - set(want))
-    wrong = [k for k in want if k in state and tuple(state[k].shape) != tuple(want[k].shape)]
+def _mismatch(want: dict, got: dict, where: str) -> None:
+    """Raise CheckpointError naming the first name/shape mismatch of two {name: shape} maps."""
+    missing = sorted(set(want) - set(got))
+    unexpected = sorted(set(got) - set(want))
+    wrong = [k for k in want if k in got and tuple(got[k]) != tuple(want[k])]
     if missing or unexpected or wrong:
         parts = []
         if wrong:
             k = wrong[0]
             parts.append(f"{len(wrong)} shape mismatch(es), e.g. {k}: checkpoint "
-                         f"{tuple(state[k].shape)} vs config {tuple(want[k].shape)}")
+                         f"{tuple(got[k])} vs config {tuple(want[k])}")
         if missing:
             parts.append(f"{len(missing)} missing tensor(s), e.g. {missing[0]}")
         if unexpected:
             parts.append(f"{len(unexpected)} unexpected tensor(s), e.g. {unexpected[0]}")
         raise CheckpointError(f"{where}: weights do not match the config: " + "; ".join(parts))
+
+
+def check_state_matches(model: torch.nn.Module, state: dict, where: str) -> None:
+    """Raise CheckpointError naming the first key/shape mismatch between model and state."""
+    _mismatch({k: tuple(v.shape) for k, v in model.state_dict().items()},
+              {k: tuple(v.shape) for k, v in state.items()}, where)
+
+
+#: safetensors dtype names of the torch dtypes a checkpoint may hold.
+_ST_DTYPE = {torch.float32: "F32", torch.bfloat16: "BF16", torch.float16: "F16",
+             torch.int64: "I64"}
+
+
+def read_header(weights: Path) -> dict:
+    """{tensor name: (shape tuple, safetensors dtype name)} from the file's header only: no
+    tensor is read or allocated (safetensors' own `safe_open`, which also refuses non-safetensors
+    bytes such as a pickle without executing them)."""
+    if not weights.is_file():
+        raise CheckpointError(f"checkpoint weights not found: {weights}")
+    try:
+        with safe_open(str(weights), framework="pt") as f:
+            out = {}
+            for k in f.keys():
+                sl = f.get_slice(k)
+                out[k] = (tuple(sl.get_shape()), str(sl.get_dtype()))
+            return out
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CheckpointError(f"{weights}: not a readable safetensors file ({msg})") from None
+
+
+def check_header_matches(cfg: PolicyConfig, header: dict, where: str) -> None:
+    """Compare the config's model with a weights header BEFORE the model is built.
+
+    The model is laid out on PyTorch's `meta` device (shapes and dtypes, no storage), so a
+    sidecar declaring a huge model costs nothing; layer counts beyond the number of stored
+    tensors are refused before even that. Names and shapes must be equal; parameters may be
+    stored as float32/bfloat16/float16 (exports), buffers exactly in their own dtype.
+    Raises CheckpointError in one line naming the first offending tensor.
+    """
+    layers = cfg.enc_layers + cfg.dec_layers + cfg.vae_enc_layers
+    if layers > len(header):
+        raise CheckpointError(f"{where}: weights do not match the config: it declares {layers} "
+                              f"transformer layers, the file holds only {len(header)} tensors")
+    with torch.device("meta"):
+        skeleton = ACT(cfg)
+    want = skeleton.state_dict()
+    _mismatch({k: tuple(v.shape) for k, v in want.items()},
+              {k: shape for k, (shape, _) in header.items()}, where)
+    params = {name for name, _ in skeleton.named_parameters()}
+    for k, v in want.items():
+        allowed = (("F32", "BF16", "F16") if k in params and v.is_floating_point()
+                   else (_ST_DTYPE.get(v.dtype, str(v.dtype)),))
+        if header[k][1] not in allowed:
+            raise CheckpointError(f"{where}: weights do not match the config: {k} is stored as "
+                                  f"{header[k][1]}, expected {' or '.join(allowed)}")
 
 
 def load_checkpoint(path, device="cpu") -> LoadedCheckpoint:
@@ -153,8 +218,10 @@ def load_checkpoint(path, device="cpu") -> LoadedCheckpoint:
         raise CheckpointError(f"{sidecar}: variant {meta.get('variant')!r} disagrees with "
                               f"config variant {cfg.variant!r}")
     # Backbone weights come from the checkpoint, never from the original local file.
-    model = ACT(cfg.replace(backbone_weights=None, backbone_norm=(
-        "frozen" if cfg.frozen_backbone_norm else "batch")))
+    build_cfg = cfg.replace(backbone_weights=None, backbone_norm=(
+        "frozen" if cfg.frozen_backbone_norm else "batch"))
+    check_header_matches(build_cfg, read_header(weights), str(weights))  # before allocating
+    model = ACT(build_cfg)
     model.cfg = cfg
     state = read_weights(weights)
     check_state_matches(model, state, str(weights))
@@ -195,10 +262,21 @@ def export_checkpoint(src, dst, weights_dtype: str = "bfloat16",
 
 
 # ----------------------------------------------------------------------------- train state
+def _state_paths(path) -> tuple[Path, Path]:
+    """(<stem>.state.safetensors, <stem>.state.json) of checkpoint `path`."""
+    stem = checkpoint_paths(path)[0].with_suffix("")
+    return (stem.with_name(stem.name + ".state.safetensors"),
+            stem.with_name(stem.name + ".state.json"))
+
+
 def save_train_state(path, optimizer: torch.optim.Optimizer, scalars: dict,
                      rng: dict[str, torch.Tensor]) -> None:
-    """Optimizer state + RNG states (uint8 tensors) + JSON scalars, without pickle."""
-    stem = checkpoint_paths(path)[0].with_suffix("")
+    """Optimizer state + RNG states (uint8 tensors) + JSON scalars, without pickle.
+
+    Written after the checkpoint `path` itself: both files record `scalars["step"]` and the
+    sha256 of `<stem>.safetensors` (`weights_sha256`; in the tensor file's metadata), so
+    `verify_train_state` can tell that weights, sidecar and optimizer state are of one step."""
+    weights_sha256 = _sha256_of(checkpoint_paths(path)[0])
     tensors, per_param = {}, {}
     sd = optimizer.state_dict()
     for idx, st in sd["state"].items():
@@ -212,10 +290,10 @@ def save_train_state(path, optimizer: torch.optim.Optimizer, scalars: dict,
     groups = [{k: (list(v) if isinstance(v, tuple) else v) for k, v in g.items()}
               for g in sd["param_groups"]]
     meta = {"format": STATE_FORMAT, "scalars": scalars, "param_groups": groups,
-            "param_state_scalars": per_param}
-    st_path = stem.with_name(stem.name + ".state.safetensors")
-    js_path = stem.with_name(stem.name + ".state.json")
-    _atomic_write(st_path, lambda p: save_file(tensors, str(p)))
+            "param_state_scalars": per_param, "weights_sha256": weights_sha256}
+    st_path, js_path = _state_paths(path)
+    tag = {"format": STATE_FORMAT, "step": str(int(scalars["step"])), "weights_sha256": weights_sha256}
+    _atomic_write(st_path, lambda p: save_file(tensors, str(p), metadata=tag))
     _atomic_write(js_path, lambda p: p.write_text(json.dumps(meta, indent=2, sort_keys=True)))
 
 
@@ -227,15 +305,14 @@ def train_state_exists(path) -> bool:
 
 def load_train_state(path, optimizer: torch.optim.Optimizer) -> tuple[dict, dict]:
     """Restore the optimizer in place; return (scalars, rng tensors by name)."""
-    stem = checkpoint_paths(path)[0].with_suffix("")
-    js_path = stem.with_name(stem.name + ".state.json")
+    st_path, js_path = _state_paths(path)
     try:
         meta = json.loads(js_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{js_path}: unreadable train state ({exc})") from None
     if meta.get("format") != STATE_FORMAT:
         raise CheckpointError(f"{js_path}: not an act-policy train state")
-    tensors = read_weights(stem.with_name(stem.name + ".state.safetensors"))
+    tensors = read_weights(st_path)
     state: dict = {}
     for name, t in tensors.items():
         kind, _, rest = name.partition(".")
@@ -256,3 +333,50 @@ def load_train_state(path, optimizer: torch.optim.Optimizer) -> tuple[dict, dict
         raise CheckpointError(f"{js_path}: optimizer state does not match ({exc})") from None
     rng = {name[4:]: t for name, t in tensors.items() if name.startswith("rng.")}
     return meta["scalars"], rng
+
+
+def verify_train_state(path) -> int:
+    """Check that checkpoint `path` (weights + sidecar) and its resume state (`.state.json`,
+    `.state.safetensors`) belong to one training step; return that step.
+
+    Each of the three records a step and the weights' sha256 (`weights_sha256`); all must
+    equal each other and the sha256 of the weights file on disk. A torn set - e.g. weights
+    of one step beside the sidecar or optimizer state of another, left by a crash between
+    writes or by copying files - raises CheckpointError in one line. Resume states written
+    before these records existed (no hash anywhere) are accepted when their steps agree.
+    """
+    weights, _ = checkpoint_paths(path)
+    st_path, js_path = _state_paths(path)
+    prov = read_sidecar(path).get("provenance")
+    try:
+        meta = json.loads(js_path.read_text())
+        with safe_open(str(st_path), framework="pt") as f:
+            tag = f.metadata() or {}
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, SafetensorError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CheckpointError(f"{st_path.parent / st_path.stem}: unreadable train state ({msg})") from None
+    if not isinstance(prov, dict) or not isinstance(meta, dict) or not isinstance(meta.get("scalars"), dict):
+        raise CheckpointError(f"{js_path}: malformed train state or sidecar provenance")
+
+    def as_step(v):
+        try:
+            return int(v)
+        except (TypeError, ValueError):
+            return None
+
+    records = {"sidecar": (as_step(prov.get("step")), prov.get("weights_sha256")),
+               "state.json": (as_step(meta["scalars"].get("step")), meta.get("weights_sha256")),
+               "state.safetensors": (as_step(tag.get("step")), tag.get("weights_sha256"))}
+    hashes = {k: h for k, (_, h) in records.items()}
+    if all(h is None for h in hashes.values()):  # written before these records existed
+        steps = {records["sidecar"][0], records["state.json"][0]}
+        if len(steps) == 1 and None not in steps:
+            return steps.pop()
+    actual = _sha256_of(weights)
+    steps = {k: s for k, (s, _) in records.items()}
+    if len(set(steps.values())) != 1 or None in steps.values() or any(h != actual for h in hashes.values()):
+        shown = "; ".join(f"{k} step {s} weights {str(hashes[k])[:12]}" for k, s in steps.items())
+        raise CheckpointError(f"{weights.parent / weights.stem}: torn resume state, its files are "
+                              f"not of one step (weights file {actual[:12]}; {shown}); restore a "
+                              f"matching set or use a new --out directory")
+    return steps["sidecar"]

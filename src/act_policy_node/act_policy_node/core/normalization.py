@@ -42,15 +42,26 @@ class NormStats:
         try:
             return cls(*(np.asarray(d[k], np.float64) for k in
                          ("qpos_mean", "qpos_std", "action_mean", "action_std")))
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"normalization stats incomplete: {exc}") from None
 
     def check_dims(self, state_dim: int, action_dim: int) -> None:
+        """Raise ValueError (one line, naming the statistic) unless every statistic has its
+        config's shape, is finite, and every std is > 0: a NaN or a zero std would turn
+        every command into NaN (or inf) instead of being refused here."""
         for name, want in (("qpos_mean", state_dim), ("qpos_std", state_dim),
                            ("action_mean", action_dim), ("action_std", action_dim)):
-            if getattr(self, name).shape != (want,):
-                raise ValueError(f"normalization {name} has shape {getattr(self, name).shape}, "
+            value = getattr(self, name)
+            if value.shape != (want,):
+                raise ValueError(f"normalization {name} has shape {value.shape}, "
                                  f"config expects ({want},)")
+            bad = np.flatnonzero(~np.isfinite(value))
+            if bad.size:
+                raise ValueError(f"normalization {name} has {bad.size} non-finite value(s), "
+                                 f"first {value[bad[0]]} at dimension {bad[0]}")
+            if name.endswith("_std") and np.any(value <= 0):
+                i = int(np.flatnonzero(value <= 0)[0])
+                raise ValueError(f"normalization {name} must be > 0, got {value[i]} at dimension {i}")
 
     def normalize_qpos(self, qpos):
         return (qpos - self.qpos_mean) / self.qpos_std

@@ -75,6 +75,16 @@ def split_episodes(n: int, mode: str, split_seed: int = 1, train_fraction: float
     return [int(i) for i in perm[:n_train]], [int(i) for i in perm[n_train:]]
 
 
+def _check_finite(path: Path, episode: int, field: str, values: np.ndarray) -> None:
+    """Refuse NaN/inf in an episode's (T, dim) array in one line naming file, episode and field
+    (they would train "successfully" into NaN normalization statistics and weights)."""
+    bad = np.argwhere(~np.isfinite(values))
+    if bad.size:
+        step, dim = (int(i) for i in bad[0][:2]) if values.ndim == 2 else (int(bad[0][0]), 0)
+        raise ValueError(f"{path}: episode {episode} field {field} has {len(bad)} non-finite "
+                         f"value(s), first {values[tuple(bad[0])]} at step {step} dimension {dim}")
+
+
 class EpisodeStore:
     """Joint states and actions of every episode in memory; images read from disk per item."""
 
@@ -102,6 +112,8 @@ class EpisodeStore:
                 raise ValueError(f"{p}: not a readable ACT episode ({exc})") from None
             if q.ndim != 2 or a.shape[0] != q.shape[0] or len(q) == 0:
                 raise ValueError(f"{p}: qpos {q.shape} and action {a.shape} disagree")
+            for field, values in (("/observations/qpos", q), ("/action", a)):
+                _check_finite(p, len(self.qpos), field, values)
             self.qpos.append(q)
             self.action.append(a)
             self.planted_choice.append(-1 if choice is None else int(choice))

@@ -5,7 +5,11 @@ Output directory layout (stems; each is `<stem>.safetensors` + `<stem>.json`):
     best                   lowest validation criterion (L1 + beta*KL with the encoder, L1 without)
     step_<000000>          every `checkpoint_every_steps`
     last (+ last.state.*)  newest resumable state (optimizer, RNG, step); written with periodic
-                           checkpoints, at the end and on Ctrl-C
+                           checkpoints, at the end and on Ctrl-C; its sidecar and state files
+                           record the step and the weights' sha256, so a torn `last` (files of
+                           different steps) is refused on resume instead of resumed
+A non-finite training loss stops the run (NonFiniteLossError) before that step changes the
+weights or writes anything.
     history.jsonl          one line per validation: step, train and validation losses
 """
 from __future__ import annotations
@@ -27,6 +31,10 @@ from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, datase
                       fixed_items, materialize, split_episodes)
 
 SAMPLE_SEED_OFFSET = 7919  # latent-sampling generator seed = seed + this (distinct stream)
+
+
+class NonFiniteLossError(ValueError):
+    """The training loss became NaN or inf; the run stops without writing that step."""
 
 
 def build_optimizer(model: ACT, cfg: PolicyConfig) -> torch.optim.AdamW:
@@ -106,6 +114,7 @@ class Trainer:
         return rng
 
     def _resume(self) -> None:
+        ckpt.verify_train_state(self.out_dir / "last")  # weights, sidecar, state: one step
         state = ckpt.read_weights(ckpt.checkpoint_paths(self.out_dir / "last")[0])
         ckpt.check_state_matches(self.model, state, str(self.out_dir / "last"))
         self.model.load_state_dict(state)
@@ -130,7 +139,10 @@ class Trainer:
                           "val_episodes": self.val_ids}, **(extra or {})}
 
     def _save(self, stem: str, with_state: bool = False) -> None:
-        ckpt.save_checkpoint(self.out_dir / stem, self.model, self.norm, self._provenance())
+        """Write checkpoint `stem`; with its resume state, the sidecar and both state files
+        also record the step and the weights file's sha256 (checked on resume)."""
+        ckpt.save_checkpoint(self.out_dir / stem, self.model, self.norm, self._provenance(),
+                             record_weights_sha256=with_state)
         if with_state:
             ckpt.save_train_state(self.out_dir / stem, self.optimizer,
                                   {"step": self.step, "best_val": self.best_val,
@@ -180,6 +192,10 @@ class Trainer:
             a_hat, mu, logvar = self.model(b["qpos"], b["image"], b["action"], b["is_pad"],
                                            generator=self.sample_gen)
         terms = loss_terms(self.cfg, a_hat, b["action"], b["is_pad"], mu, logvar)
+        if not torch.isfinite(terms["loss"]):  # before backward: the weights stay untouched
+            shown = ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in terms.items())
+            raise NonFiniteLossError(f"non-finite training loss at step {self.step} ({shown}); "
+                                     f"training stopped, nothing written from this step")
         self.optimizer.zero_grad(set_to_none=True)
         terms["loss"].backward()
         self.optimizer.step()
