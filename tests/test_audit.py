@@ -287,6 +287,23 @@ def test_a_longer_episode_than_the_experiments_fails(recorded, tmp_path):
                for p in report.problems if p.kind == "experiment")
 
 
+def test_scripted_bags_audited_before_act_ones(recorded, tmp_path):
+    """The ACT arm renamed so that its bags come after the scripted ones: MuJoCo's renderer is
+    loaded before the policy core's checkpoint code (once a native crash); in a subprocess."""
+    copy = tampered_copy(recorded, tmp_path)
+    values = json.loads((copy / "experiment.json").read_text())
+    arms = [dict(a, name="z_act") if a["name"] == "act" else a for a in values["arms"]]
+    new_hash = change_experiment(copy, arms=arms, compare=["z_act", "scripted"])
+    (copy / "act").rename(copy / "z_act")
+    for folder in bags_of(copy):
+        patch_record(folder, experiment_hash=new_hash,
+                     **({"arm": "z_act"} if folder.parent.parent.name == "z_act" else {}))
+    result = subprocess.run([sys.executable, "-m", "act_eval_orchestrator.cli", "audit", str(copy),
+                             "--repolicy"], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-800:] + result.stderr[-800:]
+    assert "PASS: 4 of 4 bag(s) pass" in result.stdout
+
+
 def test_bad_input_exits_2(tmp_path, capsys):
     assert cli.main(["audit", str(tmp_path / "nothing")]) == 2
     assert cli.main(["audit", str(tmp_path)]) == 2
