@@ -16,6 +16,8 @@ import argparse
 import pathlib
 import sys
 
+from act_sim_node.core.tasks import task_names
+
 
 def _cmd_poses(args) -> int:
     from .core.pose_suite import generate_pose_suite, write_pose_suite
@@ -98,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     poses = sub.add_parser("poses", help="draw a pose suite once and store it with its hash")
-    poses.add_argument("--task", required=True, choices=("transfer_cube", "insertion"))
+    poses.add_argument("--task", required=True, choices=task_names())
     poses.add_argument("--count", required=True, type=int, help="number of poses")
     poses.add_argument("--seed", required=True, type=int, help="seed of the pose generator")
     poses.add_argument("--out", required=True, help="suite file to create (never overwritten)")
