@@ -64,7 +64,7 @@ def compare_episode(a: pathlib.Path, b: pathlib.Path) -> list:
         if len(ma) != len(mb):
             out.append(f"{topic}: {len(ma)} vs {len(mb)} messages")
             continue
-        first = next((i for i, (x, y) in enumerate(zip(ma, mb)) if x != y), None)
+        first = next((i for i, (x, y) in enumerate(zip(ma, mb, strict=True)) if x != y), None)
         if first is not None:
             out.append(f"{topic}: message {first} differs")
     return out
