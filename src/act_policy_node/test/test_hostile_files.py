@@ -103,8 +103,9 @@ def test_a_sidecar_declaring_a_huge_model_is_refused_before_allocating(tmp_path,
 
 def test_layer_counts_and_dtypes_are_checked_against_the_header(tmp_path, tiny_cfg):
     stem = _checkpoint(tmp_path, tiny_cfg)
-    _patch_sidecar(stem, lambda m: m["config"].update(enc_layers=10**7))
-    with pytest.raises(CheckpointError, match="declares 10000002 transformer layers"):
+    # (10**7 layers would take the old loader many GB and minutes; 500 of width 32 is enough.)
+    _patch_sidecar(stem, lambda m: m["config"].update(enc_layers=500))
+    with pytest.raises(CheckpointError, match="declares 502 transformer layers"):
         load_checkpoint(stem)
     # A buffer stored in another dtype than the model's (parameters may be bf16/f16: exports).
     from safetensors.torch import load_file, save_file
