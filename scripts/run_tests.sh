@@ -4,6 +4,8 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export PYTHONHASHSEED=0
+# The linter first (ruff.toml): a finding fails the run before the slow tests start.
+ruff check --quiet src tests scripts conftest.py
 paths=()
 for d in src/act_sim_node/test src/act_policy_node/test src/act_eval_orchestrator/test tests; do
   [ -d "$d" ] && paths+=("$d")

@@ -61,7 +61,10 @@ class BagRepublisher(Node):
         deadline = time.monotonic() + self.wait_s
         while time.monotonic() < deadline:
             if any(p.get_subscription_count() for p in self.publishers_by_topic.values()):
-                time.sleep(0.2)  # the others (one viewer, several topics) match about together
+                # The others (one viewer, several topics) match about together, and the viewer's
+                # side of the match completes a little later than ours: 0.2 s once lost the
+                # first messages in a suite run (tests/test_audit.py).
+                time.sleep(1.0)
                 return
             time.sleep(0.05)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
 
-from act_sim_node.spin import spin_node
+from act_sim_node.contract.spin import spin_node
 
 from .core.checkpoint import CheckpointError
 from .core.execution import ExecutionConfig

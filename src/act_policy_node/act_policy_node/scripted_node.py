@@ -12,25 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from act_sim_node.spin import spin_node
+from act_sim_node.contract.spin import spin_node
+from act_sim_node.core.tasks import object_pose_from_state
 
 from .core.scripted import ScriptedPolicy
 from .lockstep import LockstepController
-
-try:  # the sim core's task registry (one home of the object qpos layout)
-    from act_sim_node.core.tasks import object_pose_from_state as _registry_object_pose
-except ImportError:  # before the registry: the objects' qpos follow the 16 robot joints
-    _registry_object_pose = None
-
-
-def object_pose_of(policy: ScriptedPolicy, full_state: np.ndarray) -> np.ndarray:
-    """The objects' pose in an (n,) float64 mjSTATE_INTEGRATION state (time, qpos, qvel, ...)."""
-    if _registry_object_pose is not None:
-        return _registry_object_pose(policy.task, full_state)
-    nq = policy.ee_sim.model.nq
-    if full_state.shape[0] < 1 + nq:
-        raise ValueError(f"sim_state has {full_state.shape[0]} values, want at least {1 + nq}")
-    return full_state[1:1 + nq][16:]
 
 
 class ScriptedPolicyNode(LockstepController):
@@ -50,7 +36,8 @@ class ScriptedPolicyNode(LockstepController):
             if step != 0:
                 raise RuntimeError(f"joined episode {episode} at step {step}; the scripted "
                                    f"policy plans from step 0 (reset the sim)")
-            self.policy.reset(object_pose_of(self.policy, np.asarray(sim_state, np.float64)))
+            # object_pose_from_state length-checks the state (ValueError: a counted failure).
+            self.policy.reset(object_pose_from_state(self.task, np.asarray(sim_state, np.float64)))
             self.planned = True
         return self.policy.act(step)
 

@@ -84,21 +84,29 @@ def test_cli_and_node_refuse_a_nan_sidecar(tmp_path, tiny_cfg):
 # ------------------------------------------------------------------ sidecar vs safetensors header
 def test_a_sidecar_declaring_a_huge_model_is_refused_before_allocating(tmp_path, tiny_cfg):
     """A sidecar claiming ~1.7 GB of parameters beside the tiny weights: the header check
-    refuses it without building the model (peak RSS of the CLI process stays far below)."""
+    refuses it without building the model: the CLI's peak RSS stays within a few hundred MiB of
+    its peak on the genuine checkpoint (the imports alone take ~1 GB, and vary by machine)."""
     stem = _checkpoint(tmp_path, tiny_cfg)
+
+    def info_peak_mib(name: str):
+        with open(tmp_path / f"{name}.txt", "w") as errf:
+            proc = subprocess.Popen(["act-policy", "info", str(stem)], stdout=subprocess.DEVNULL,
+                                    stderr=errf)
+            _, status, usage = os.wait4(proc.pid, 0)
+        code = os.waitstatus_to_exitcode(status)
+        out = subprocess.CompletedProcess(proc.args, code, "", (tmp_path / f"{name}.txt").read_text())
+        return out, usage.ru_maxrss / 1024  # Linux: KiB
+
+    good, baseline_mib = info_peak_mib("good")
+    assert good.returncode == 0, good.stderr
     _patch_sidecar(stem, lambda m: m["config"].update(hidden_dim=1024, ff_dim=65536))
     with pytest.raises(CheckpointError, match="shape mismatch") as err:
         load_checkpoint(stem)
     assert "\n" not in str(err.value) and "vs config" in str(err.value)
-    with open(tmp_path / "err.txt", "w") as errf:
-        proc = subprocess.Popen(["act-policy", "info", str(stem)], stdout=subprocess.DEVNULL,
-                                stderr=errf)
-        _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    out = subprocess.CompletedProcess(proc.args, proc.returncode, "", (tmp_path / "err.txt").read_text())
+    out, peak_mib = info_peak_mib("bad")
     _assert_one_line(out, "weights do not match the config", "shape mismatch")
-    peak_mib = usage.ru_maxrss / 1024  # Linux: KiB
-    assert peak_mib < 1200, f"act-policy info peaked at {peak_mib:.0f} MiB: the model was built"
+    assert peak_mib < baseline_mib + 400, (f"act-policy info peaked at {peak_mib:.0f} MiB against "
+                                           f"{baseline_mib:.0f} MiB for the genuine checkpoint: the model was built")
 
 
 def test_layer_counts_and_dtypes_are_checked_against_the_header(tmp_path, tiny_cfg):

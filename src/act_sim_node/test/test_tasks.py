@@ -11,7 +11,7 @@ from act_sim_node import cli
 from act_sim_node.core import constants as C
 from act_sim_node.core.config import ConfigError, SimConfig
 from act_sim_node.core.demos import DemoRecorder, generate_demos, plan_attempt
-from act_sim_node.core.poses import PoseError, check_task, sample_initial_pose, validate_initial_pose
+from act_sim_node.core.poses import PoseError, sample_initial_pose, validate_initial_pose
 from act_sim_node.core.rewards import MAX_REWARD, is_success
 from act_sim_node.core.scenes import load_model, scene_xml
 from act_sim_node.core.scripted import ScriptedPolicy
@@ -35,8 +35,6 @@ def test_registry_lists_the_two_tasks_and_names_them_on_a_miss():
         get_task("stacking")
     with pytest.raises(ValueError, match="unknown task"):
         get_task(["transfer_cube"])
-    with pytest.raises(ValueError, match="unknown task"):
-        check_task("stacking")
     with pytest.raises(ConfigError, match="task: unknown 'stacking'; expected one of transfer_cube, insertion"):
         SimConfig(task="stacking")
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -45,7 +43,6 @@ def test_registry_lists_the_two_tasks_and_names_them_on_a_miss():
 
 def test_cli_choices_episode_lengths_and_pose_ranges_come_from_the_registry():
     assert _subcommand_choices("demos") == _subcommand_choices("sample-poses") == task_names()
-    assert C.EPISODE_LENGTH_STEPS == {n: t.episode_length_steps for n, t in TASKS.items()}
     assert SimConfig().task == task_names()[0]
     rng = np.random.default_rng(0)
     for name, task in TASKS.items():
@@ -125,7 +122,6 @@ def test_a_registered_third_task_runs_through_config_cli_sims_and_demos(monkeypa
     assert third.name in _subcommand_choices("demos")
     config = SimConfig(task=third.name, cameras=[])
     assert config.episode_steps == 6 and SimConfig(task=third.name, human_length=True).episode_steps == 8
-    assert C.EPISODE_LENGTH_STEPS[third.name] == 6
     pose, choice = plan_attempt(third.name, 0, 0, planted=False)
     sim = AlohaSim(config)
     sim.reset(pose)

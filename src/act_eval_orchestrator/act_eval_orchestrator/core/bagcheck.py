@@ -16,17 +16,17 @@ import hashlib
 import json
 import os
 import pathlib
-import re
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import yaml
 
+from act_sim_node.contract.stamps import key_from_header, key_from_values, reward_from_values
+
 from .bagfile import EPISODE_TOPIC, TYPESTORE
 from .episode_record import EpisodeRecordError, read_record_text, regular_file_problem
 from .scoring import score_episode
 
-STEP_NS = 20_000_000  # one control step (0.02 s) in ns: the stamp of step k is k * STEP_NS
 OBS_TOPICS = {"/joint_states": "sensor_msgs/msg/JointState", "/reward": "std_msgs/msg/Int32MultiArray",
               "/sim_state": "std_msgs/msg/Float64MultiArray"}
 COMMAND_TOPIC = "/joint_command"
@@ -38,16 +38,6 @@ class BagReadError(ValueError):
 
 def sha256_hex(data) -> str:
     return hashlib.sha256(bytes(data)).hexdigest()
-
-
-def _step_of(stamp) -> Optional[int]:
-    step, rest = divmod(int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), STEP_NS)
-    return int(step) if rest == 0 and step >= 0 else None
-
-
-def _episode_of(frame_id: str) -> Optional[int]:
-    m = re.fullmatch(r"episode_(\d+)", frame_id)
-    return int(m.group(1)) if m else None
 
 
 #: What the harness writes (core/bagfile.py, rosbags' Writer): rosbag2 metadata version 9, one
@@ -164,14 +154,16 @@ def _take(rec, topic: str, msg, keep_images: bool) -> None:
         rec["harness"].append(msg.data)
         return
     if topic in ("/reward", "/sim_state"):
-        data = np.asarray(msg.data)
-        if data.size < 2 or (topic == "/reward" and data.size != 5):
-            rec["bad"].append(f"{topic}: {data.size} values")
+        values = np.asarray(msg.data).tolist()
+        valid = reward_from_values(values) if topic == "/reward" else key_from_values(values)
+        if valid is None:   # the contract's parsers: bounded, integral, never raising
+            rec["bad"].append(f"{topic}: {len(values)} values, not [episode, step, ...] of the contract")
             return
-        episode, step = int(data[0]), int(data[1])
+        episode, step = key_from_values(values)
     elif hasattr(msg, "header"):
-        episode, step = _episode_of(msg.header.frame_id), _step_of(msg.header.stamp)
-        if episode is None or step is None:
+        key = key_from_header(msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
+        episode, step = key if key is not None else (None, None)
+        if key is None:
             rec["bad"].append(f"{topic}: frame_id {msg.header.frame_id!r} / stamp not a step")
             return
     else:

@@ -55,8 +55,7 @@ class PolicyKind:
 
 # ---------------------------------------------------------------------------------- act
 def _act_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
-    return {"checkpoint": str(_resolve(arm.checkpoints[seed])), "execution": arm.execution,
-            "n_action_steps": int(arm.n_action_steps or 0), "ensemble_k": float(arm.ensemble_k),
+    return {"checkpoint": str(_resolve(arm.checkpoints[seed])), **arm.execution_config.to_ros_params(),
             "device": arm.device, "num_threads": 1}
 
 
@@ -64,23 +63,13 @@ class ActRePolicy:
     """The ACT checkpoint of (arm, seed) with the arm's execution settings, one inference
     thread and the arm's device, as the policy node runs it."""
 
-    def __init__(self, checkpoint_path, execution: str, n_action_steps: Optional[int],
-                 ensemble_k: float, device: str = "cpu"):
+    def __init__(self, checkpoint_path, execution, device: str = "cpu"):
         import torch
 
         from act_policy_node.core.inference import ActPolicy
 
         torch.set_num_threads(1)  # as the policy node (num_threads 1): bit-identical commands
-        try:
-            from act_policy_node.core.execution import ExecutionConfig
-        except ImportError:   # the policy core before ExecutionConfig: its keyword form
-            self.policy = ActPolicy(checkpoint_path, execution=execution,
-                                    n_action_steps=n_action_steps or None,
-                                    ensemble_k=float(ensemble_k), device=device)
-        else:
-            self.policy = ActPolicy(checkpoint_path, execution=ExecutionConfig(
-                mode=execution, n_action_steps=n_action_steps or None, ensemble_k=float(ensemble_k)),
-                device=device)
+        self.policy = ActPolicy(checkpoint_path, execution=execution, device=device)
         self.cameras: Tuple[str, ...] = tuple(self.policy.camera_names)
 
     def reset(self, full_state: np.ndarray) -> None:
@@ -91,8 +80,7 @@ class ActRePolicy:
 
 
 def _act_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ActRePolicy:
-    return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution, arm.n_action_steps,
-                       arm.ensemble_k, arm.device)
+    return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution_config, arm.device)
 
 
 # ----------------------------------------------------------------------------- scripted
@@ -107,34 +95,18 @@ class ScriptedRePolicy:
     cameras: Tuple[str, ...] = ()
 
     def __init__(self, task: str, steps: int):
+        from act_policy_node.core.scripted import ScriptedPolicy
+
         self.task, self.steps = task, int(steps)
-        try:
-            from act_policy_node.core.scripted import ScriptedPolicy
-            from act_sim_node.core.tasks import object_pose_from_state
-        except ImportError:   # before ScriptedPolicy and the task registry: the same planner
-            self._policy = None
-        else:
-            self._policy, self._object_pose = ScriptedPolicy(task, self.steps), object_pose_from_state
-        self._targets = self._ee_sim = None
+        self._policy = ScriptedPolicy(task, self.steps)
 
     def reset(self, full_state: np.ndarray) -> None:
-        state = np.asarray(full_state, np.float64)
-        if self._policy is not None:
-            self._policy.reset(self._object_pose(self.task, state))
-            return
-        from act_sim_node.core.config import SimConfig
-        from act_sim_node.core.demos import scripted_joint_targets
-        from act_sim_node.core.sim import AlohaEESim
+        from act_sim_node.core.tasks import object_pose_from_state
 
-        if self._ee_sim is None:
-            self._ee_sim = AlohaEESim(SimConfig(task=self.task, cameras=[]))
-        object_pose = state[1:1 + self._ee_sim.model.nq][16:]  # mjSTATE_INTEGRATION: time, qpos, ...
-        self._targets, _ = scripted_joint_targets(self._ee_sim, self.task, object_pose, self.steps)
+        self._policy.reset(object_pose_from_state(self.task, np.asarray(full_state, np.float64)))
 
     def act(self, step: int, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
-        if self._policy is not None:
-            return np.asarray(self._policy.act(step), np.float64)
-        return np.asarray(self._targets[min(step, len(self._targets) - 1)], np.float64)
+        return np.asarray(self._policy.act(step), np.float64)
 
 
 def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ScriptedRePolicy:

@@ -63,11 +63,3 @@ def normalize_gripper_velocity(finger_m_per_s):
     """Finger slide velocity (m/s) -> normalized gripper velocity (1/s)."""
     return finger_m_per_s / (PUPPET_GRIPPER_POSITION_OPEN_M - PUPPET_GRIPPER_POSITION_CLOSE_M)
 
-
-def __getattr__(name):
-    # Old name, derived from the task registry (tasks.py) until its last importer moves there.
-    if name == "EPISODE_LENGTH_STEPS":
-        from .tasks import TASKS
-
-        return {task.name: task.episode_length_steps for task in TASKS.values()}
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,7 +13,7 @@ from typing import Union
 import numpy as np
 
 from .constants import QPOS_PER_OBJECT
-from .tasks import Task, as_task, get_task
+from .tasks import Task, as_task
 
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 _TOLERANCE = 1e-9
@@ -21,12 +21,6 @@ _TOLERANCE = 1e-9
 
 class PoseError(ValueError):
     """An initial pose that is malformed or outside the task's sampling ranges."""
-
-
-def check_task(task: str) -> str:
-    """Return `task` if it is a registered task name, else raise ValueError naming the known
-    tasks. Old name of `tasks.get_task(task).name`, kept until its importers move."""
-    return get_task(task).name
 
 
 def sample_initial_pose(task: Union[str, Task], rng: np.random.Generator) -> np.ndarray:
