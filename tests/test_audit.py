@@ -7,6 +7,7 @@ policy's commands in a bag without images, records of the wrong type) and each m
 the right kind of problem. Replay writes an mp4 from stored and from re-rendered frames, and republishes a bag."""
 import argparse
 import json
+import os
 import pathlib
 import shutil
 import subprocess
@@ -352,8 +353,14 @@ def test_replay_publish_republishes_every_message(recorded):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Int32MultiArray
 
+    from act_eval_orchestrator.launch import claim_ros_domain
+
+    # A domain of this test's own: in the suite's shared domain the republisher twice started
+    # before this listener had matched (the first 21 messages lost, in full-suite runs only; most
+    # likely another participant's /reward subscriber counted as the first subscriber).
+    domain = claim_ros_domain()
     context = rclpy.Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=domain.domain)
     try:
         node = rclpy.create_node("audit_test_listener", context=context)
         got = []
@@ -361,11 +368,13 @@ def test_replay_publish_republishes_every_message(recorded):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Int32MultiArray, "/reward", lambda m: got.append(list(m.data)), qos)
         proc = subprocess.Popen([sys.executable, "-m", "act_eval_orchestrator.cli", "replay",
-                                 str(recorded / "scripted/seed0/pose0"), "--publish", "--rate", "2"],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                 str(recorded / "scripted/seed0/pose0"), "--publish", "--rate", "2",
+                                 "--wait-for-subscriber", "20"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env=dict(os.environ, ROS_DOMAIN_ID=str(domain.domain)))
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60
         while proc.poll() is None and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         out = proc.communicate(timeout=10)[0]
@@ -375,3 +384,4 @@ def test_replay_publish_republishes_every_message(recorded):
         assert [d[1] for d in got] == list(range(STEPS + 1))
     finally:
         context.shutdown()
+        domain.release()

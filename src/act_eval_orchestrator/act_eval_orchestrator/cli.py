@@ -90,7 +90,7 @@ def _cmd_replay(args) -> int:
         return 0 if not (result["hash_mismatches"] or result["stored_mismatches"]) else 1
     from .republish import republish_bag
 
-    counts = republish_bag(args.bag, rate=args.rate)
+    counts = republish_bag(args.bag, rate=args.rate, wait_for_subscribers_s=args.wait_for_subscriber)
     print(f"{args.bag}: republished {sum(counts.values())} messages on {len(counts)} topics")
     return 0
 
@@ -159,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="republish the bag's topics with their recorded timing")
     replay.add_argument("--rate", type=float, default=1.0,
                         help="playback speed (1.0 = as recorded; the video runs at 50*rate fps)")
+    replay.add_argument("--wait-for-subscriber", type=float, default=2.0, metavar="S",
+                        help="--publish: wait up to S seconds for a first subscriber before playing "
+                             "(discovery in a busy ROS domain can take longer than the default 2)")
     replay.set_defaults(handler=_cmd_replay)
 
     from .plan import add_plan_parser   # `plan` lives in plan.py (issue 12)

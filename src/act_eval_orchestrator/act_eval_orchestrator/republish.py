@@ -67,6 +67,9 @@ class BagRepublisher(Node):
                 time.sleep(1.0)
                 return
             time.sleep(0.05)
+        if self.wait_s > 0:
+            self.get_logger().warn(f"no subscriber within {self.wait_s:g} s; playing anyway (a late "
+                                   f"subscriber gets only the last {REPUBLISH_QOS.depth} messages per topic)")
 
     def play(self) -> Dict[str, int]:
         """Publish every message at its recorded offset / rate; returns {topic: count}."""
