@@ -111,3 +111,21 @@ def test_our_frames_are_gym_alohas_frames_of_the_same_state():
         ours.close()
         fast.close()
         reference.close()
+
+
+#: sha256 of the top frames of config/sim_cpu.yaml, Transfer Cube pose POSE, reset + 8 steps of
+#: sinusoid_commands: the frames the zoo was trained on and every recorded bag holds. Measured
+#: before and after CameraRenderer replaced mujoco.Renderer (mujoco 3.8.1, Mesa llvmpipe).
+SIM_CPU_FRAMES_SHA256 = "0c268bb0d2509b33fe417606b338ef13160979260443e63d261fbb086a642214"
+
+
+def test_cpu_config_frames_are_the_recorded_ones():
+    import hashlib
+
+    sim = AlohaSim(load_sim_config(REPO_ROOT / "config" / "sim_cpu.yaml"))
+    digest = hashlib.sha256(sim.reset(POSE).images["top"].tobytes())
+    for command in sinusoid_commands(8):
+        digest.update(sim.step(command).images["top"].tobytes())
+    sim.close()
+    assert digest.hexdigest() == SIM_CPU_FRAMES_SHA256, (
+        "config/sim_cpu.yaml renders different frames than the zoo and recorded bags were made with")
