@@ -6,6 +6,7 @@ cameras: [top]               # ACT trains on the top camera only
 image_height_px: 480
 image_width_px: 640
 # Render quality decides the cost of a frame on CPU: stock (shadows on, 4x multisampling)
-# ~60 ms, fast (both off) ~10 ms. Set true / 4 for the stock look.
+# ~60 ms, fast (both off) ~10 ms. true / 4 is the stock look, gym-aloha's frames bit for bit:
+# config/sim_gym_aloha.yaml (docs/lerobot.md).
 render_shadows: false
 render_offscreen_samples: 0
