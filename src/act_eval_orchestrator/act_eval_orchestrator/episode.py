@@ -90,6 +90,8 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
     Raises EpisodeFailed if a process dies or no message arrives for `step_timeout_s`.
     """
     recorder = controller.recorder
+    timing = recorder.timing
+    called = time.monotonic()
     deadline = time.monotonic() + first_step_timeout_s
     while not recorder.connected():   # the recorder must hear every publisher from step 0 on
         controller.spin_once()
@@ -100,10 +102,14 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
                 raise EpisodeFailed(f"{proc.name} exited (code {proc.proc.returncode}):\n{proc.log_tail()}")
     if on_connected is not None:
         on_connected()
+    connected = time.monotonic()
     controller.set_pose(pose)
     started = time.monotonic()
     info = controller.reset()
     episode = int(info["episode"])
+    timing.value("connect s", connected - called)
+    timing.value("set_pose s", started - connected)
+    timing.value("reset s", time.monotonic() - started)
     recorder.discard_before(episode)
     done_at = None
     while not recorder.finished(episode, steps):
@@ -128,4 +134,6 @@ def run_episode(controller: Controller, pose, steps: int, processes: List[NodePr
                                 f"{ {t: s[:5] for t, s in recorder.missing(episode, steps).items()} }")
     data = recorder.take(episode)
     data.update(episode=episode, wall_time_s=round(time.monotonic() - started, 3))
+    if done_at is not None:
+        timing.value("final step to complete recording s", time.monotonic() - done_at)
     return data

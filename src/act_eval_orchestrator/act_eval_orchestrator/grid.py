@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import os
 import pathlib
+import time
 from typing import Dict, List, Optional, Tuple
 
 import rclpy
@@ -245,9 +246,11 @@ def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), at
                     if not isinstance(exc, IncompleteRecording):
                         nodes.restart()
                     recorder.clear()
+            written = time.monotonic()
             record = episode_record(cfg, suite, e, steps, data, sim_cfg, exp_hash, revision)
             messages = sorted(data["messages"], key=lambda m: m[2])
             write_episode_bag(episode_folder(bags_root, cfg, e), messages, record)
+            recorder.timing.value("episode record + bag write s", time.monotonic() - written)
             summary["recorded"] += 1
             bar.update(1)
             bar.set_postfix(arm=e.arm, seed=e.seed, success=record["success"])

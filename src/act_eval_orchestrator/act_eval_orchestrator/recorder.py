@@ -20,6 +20,7 @@ from act_sim_node.contract import messages, stamps
 from act_sim_node.contract.drops import DropLog
 from act_sim_node.contract.qos import RECORDER_QOS
 from act_sim_node.contract.spin import guard
+from act_sim_node.contract.timing import now_ns, process_timing
 
 #: Episodes kept at once; a message of a new episode beyond them evicts the largest kept id
 #: (or is dropped when it is itself the largest), so foreign episode ids cannot grow memory.
@@ -57,6 +58,8 @@ class EpisodeRecorder(Node):
         self.last_activity = time.monotonic()
         #: Dropped messages per kind ("malformed /reward", "foreign episode", ...).
         self.drops = DropLog(self.get_logger().warn, "recorder ignored")
+        #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
+        self.timing = process_timing("runner")
         self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", messages.header_key)
         self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", messages.header_key)
         self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", _reward_key, self._keep_reward)
@@ -72,6 +75,7 @@ class EpisodeRecorder(Node):
         resolved = self.resolve_topic_name(topic)
 
         def callback(data: bytes):
+            received = now_ns()
             try:
                 msg = deserialize_message(data, pytype)
             except Exception as exc:  # bytes from a foreign raw writer
@@ -91,6 +95,9 @@ class EpisodeRecorder(Node):
             self.seen[episode][resolved].add(step)
             if keep_fn is None or keep_fn(msg, episode, step):
                 self.messages[episode].append((resolved, typename, time.time_ns(), data))
+            if self.timing.enabled:
+                self.timing.mark(f"recorder received {topic}", key, received)
+                self.timing.add("recorder callbacks", key, now_ns() - received)
 
         self.subscriptions_by_topic[resolved] = self.create_subscription(
             pytype, topic, guard(callback, self.drops, f"internal error ({resolved})"), RECORDER_QOS, raw=True)

@@ -40,6 +40,7 @@ from act_sim_node.contract import messages
 from act_sim_node.contract.drops import DropLog
 from act_sim_node.contract.qos import COMMAND_QOS, CONTROLLER_QOS
 from act_sim_node.contract.spin import guard
+from act_sim_node.contract.timing import now_ns, process_timing
 
 Key = Tuple[int, int]
 #: Images larger than this on either side are refused (a guard against hostile publishers).
@@ -75,6 +76,8 @@ class LockstepController(Node):
         #: How many resyncs to an observation kept aside happened (each is logged).
         self.resyncs = 0
         self.want_sim_state = want_sim_state
+        #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
+        self.timing = process_timing("policy")
         self._subscribe(JointState, "joint_states", self._on_joint_states)
         self._subscribe(Int32MultiArray, "reward", self._on_reward)
         self.add_camera_subscriptions(cameras)
@@ -154,34 +157,41 @@ class LockstepController(Node):
     # Malformed messages are refused (and logged) before their stamp is looked at, so a bad
     # message is reported whatever step it claims, even one that arrives after that step.
     def _on_joint_states(self, msg: JointState) -> None:
+        received = now_ns()
         try:
             qpos = messages.joint_positions_from_msg(msg)
         except messages.MalformedMessage as exc:
             return self.drops.drop("malformed joint_states", str(exc))
-        self._fill(self._key(msg), "joint_states", "qpos", qpos)
+        self._fill(self._key(msg), "joint_states", "qpos", qpos, received)
 
     def _on_image(self, camera: str, msg: Image) -> None:
+        received = now_ns()
         try:
             image = messages.image_to_array(msg)
         except messages.MalformedMessage as exc:  # size, encoding, or data length not height*step
             return self.drops.drop(f"malformed {camera} image", str(exc))
-        self._fill(self._key(msg), f"{camera} image", ("images", camera), image)
+        self._fill(self._key(msg), f"{camera} image", ("images", camera), image, received)
 
     def _on_reward(self, msg: Int32MultiArray) -> None:
+        received = now_ns()
         try:
             reward = messages.reward_from_msg(msg)
         except messages.MalformedMessage as exc:
             return self.drops.drop("malformed reward", str(exc))
-        self._fill((reward["episode"], reward["step"]), "reward", "done", bool(reward["done"]))
+        self._fill((reward["episode"], reward["step"]), "reward", "done", bool(reward["done"]), received)
 
     def _on_sim_state(self, msg: Float64MultiArray) -> None:
+        received = now_ns()
         try:
             key, state = messages.sim_state_from_msg(msg)
         except messages.MalformedMessage as exc:
             return self.drops.drop("malformed sim_state", str(exc))
-        self._fill(key, "sim_state", "sim_state", state)
+        self._fill(key, "sim_state", "sim_state", state, received)
 
-    def _fill(self, key: Optional[Key], topic: str, field, value) -> None:
+    def _fill(self, key: Optional[Key], topic: str, field, value, received_ns: int = 0) -> None:
+        if self.timing.enabled:
+            self.timing.mark(f"policy received {topic}", key, received_ns)
+            self.timing.add("policy read messages", key, now_ns() - received_ns)
         slot = self._slot(key, topic)
         if slot is None:
             return
@@ -235,6 +245,7 @@ class LockstepController(Node):
             del self._outside[k]
         if slot["done"]:
             return
+        started = now_ns()
         try:
             if new_episode:
                 self.reset_episode()
@@ -246,10 +257,17 @@ class LockstepController(Node):
             self.failures.drop("policy failed", f"episode {episode} step {step}: {type(exc).__name__}: "
                                f"{' '.join(str(exc).split())}")
             return
-        self.pub_command.publish(messages.command_msg(episode, step, command))
+        computed = now_ns()
+        msg = messages.command_msg(episode, step, command)
+        self.timing.mark("policy publishes command", key)
+        self.pub_command.publish(msg)
+        if self.timing.enabled:
+            self.timing.add("policy compute", key, computed - started)
+            self.timing.add("policy publish", key, now_ns() - computed)
 
     def close(self) -> None:
         """Log what was dropped (spin_node calls this on shutdown)."""
         if self.drops.counts or self.failures.counts or self.resyncs:
             self.get_logger().info(f"dropped: {self.drops.summary()}; failures: {self.failures.summary()}; "
                                    f"resyncs: {self.resyncs}")
+        self.timing.write()

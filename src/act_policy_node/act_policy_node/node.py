@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
 
 from act_sim_node.contract.spin import spin_node
+from act_sim_node.contract.timing import now_ns
 
 from .core.checkpoint import CheckpointError
 from .core.execution import ExecutionConfig
@@ -36,16 +37,28 @@ class ActPolicyNode(LockstepController):
         self.execution = execution
         self.policy = ActPolicy(checkpoint, execution=execution, device=device)
         self.add_camera_subscriptions(self.policy.camera_names)
+        self._timing_key = None
+        if self.timing.enabled:  # split `compute` into the model query and the rest
+            self.policy.model.predict_chunk = self._timed(self.policy.model.predict_chunk)
         self.get_logger().info(
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
             f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
             f"cameras {self.policy.camera_names}")
 
+    def _timed(self, predict_chunk):
+        def timed_predict_chunk(*args, **kwargs):
+            started = now_ns()
+            chunk = predict_chunk(*args, **kwargs)
+            self.timing.add("policy model", self._timing_key, now_ns() - started)
+            return chunk
+        return timed_predict_chunk
+
     def reset_episode(self) -> None:
         self.policy.reset()
 
     def compute_command(self, episode, step, qpos, images, sim_state):
+        self._timing_key = (episode, step)
         return self.policy.act(qpos, images)
 
 

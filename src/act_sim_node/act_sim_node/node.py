@@ -25,6 +25,7 @@ from .contract import messages as convert
 from .contract.drops import DropLog
 from .contract.qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
 from .contract.spin import guard, spin_node
+from .contract.timing import now_ns, process_timing
 from .core.config import ConfigError, SimConfig, load_sim_config
 from .core.constants import JOINT_NAMES
 from .core.poses import PoseError, sample_initial_pose, validate_initial_pose
@@ -60,6 +61,11 @@ class SimNode(Node):
 
         self.sim = AlohaSim(self.config)
         self.episode = -1
+        #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
+        self.timing = process_timing("sim")
+        self._render_ns = 0
+        if self.timing.enabled:
+            self.sim.render = self._timed(self.sim.render)
         #: Rejected commands per kind ("unparsable key", "not awaited", "finished", "names",
         #: "positions", "internal"), logged as errors; stale ones (an earlier step) as warnings.
         self.rejections = DropLog(self.get_logger().error, "command rejected:")
@@ -80,6 +86,14 @@ class SimNode(Node):
             f"{self.config.task}: {self.config.episode_steps} steps/episode, cameras "
             f"{self.config.cameras} at {self.config.image_height_px}x{self.config.image_width_px}; "
             f"waiting for commands on {self.resolve_topic_name('joint_command')}")
+
+    def _timed(self, render):
+        def timed_render():
+            started = now_ns()
+            images = render()
+            self._render_ns = now_ns() - started
+            return images
+        return timed_render
 
     # ------------------------------------------------------------ parameters
     def _pose_from_parameters(self, pose_param=None):
@@ -114,6 +128,8 @@ class SimNode(Node):
             pose = self._pose_from_parameters()
         except PoseError as exc:
             return False, str(exc)
+        if self.episode >= 0:
+            self.timing.value(f"steps of episode {self.episode} at its reset", self.sim.step_index)
         self.episode += 1
         obs = self.sim.reset(pose)
         self._publish(obs)
@@ -133,14 +149,19 @@ class SimNode(Node):
     # --------------------------------------------------------------- publish
     def _publish(self, obs) -> None:
         ep, k = self.episode, obs.step
+        started = now_ns()
         for cam, image in obs.images.items():
-            self.pub_images[cam].publish(convert.image_msg(ep, k, image))
+            msg = convert.image_msg(ep, k, image)
+            self.timing.mark("sim publishes images", (ep, k))
+            self.pub_images[cam].publish(msg)
         self.pub_state.publish(convert.sim_state_msg(ep, k, self.sim.full_state()))
         self.pub_reward.publish(convert.reward_msg(ep, k, obs.reward, obs.max_reward, self.sim.done))
         self.pub_clock.publish(convert.clock_msg(k))
         # Joint states last: a client that waits for them knows the step's other topics are out.
-        self.pub_joint_states.publish(convert.joint_state_msg(
-            ep, k, obs.qpos, obs.qvel, self.sim.joint_efforts()))
+        msg = convert.joint_state_msg(ep, k, obs.qpos, obs.qvel, self.sim.joint_efforts())
+        self.timing.mark("sim publishes joint_states", (ep, k))
+        self.pub_joint_states.publish(msg)
+        self.timing.add("sim publish", (ep, k), now_ns() - started)
 
     # --------------------------------------------------------------- command
     @property
@@ -153,7 +174,9 @@ class SimNode(Node):
                                    f"episode {self.episode}")
 
     def _on_command(self, msg: JointState) -> None:
+        received = now_ns()
         key = convert.header_key(msg)
+        self.timing.mark("sim received command", key, received)
         awaited = (self.episode, self.sim.step_index)
         if key != awaited:
             stamp = msg.header.stamp
@@ -178,13 +201,21 @@ class SimNode(Node):
         except CommandError as exc:
             self._reject("positions", str(exc))
             return
-        self._publish(self.sim.step(command))
+        started = now_ns()
+        obs = self.sim.step(command)
+        stepped = now_ns()
+        following = (self.episode, obs.step)
+        self.timing.add("sim command check", following, started - received)
+        self.timing.add("sim physics", following, stepped - started - self._render_ns)
+        self.timing.add("sim render", following, self._render_ns)
+        self._publish(obs)
 
     def close(self) -> None:
         if self.rejected_commands:
             self.get_logger().info(f"commands not applied: {self.rejections.summary()}; "
                                    f"stale: {self.stale_commands.summary()}")
         self.sim.close()
+        self.timing.write()
 
 
 def main(args=None) -> int:
