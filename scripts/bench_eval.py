@@ -4,7 +4,8 @@ looped in one process, for both execution modes, measured side by side in one ru
 the time of a ROS step goes.
 
     source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best] \
-        [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown]
+        [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown] \
+        [--executors events single]
 
 Default checkpoint: zoo/cpu_encoder_s0/best when present, else an untrained model of the
 `cpu` preset (inference cost does not depend on the weights). The ROS path is the real
@@ -169,6 +170,9 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--sim-config", default=str(ROOT / "config/sim_cpu.yaml"))
     parser.add_argument("--modes", nargs="+", default=["chunked", "temporal_ensemble"])
+    parser.add_argument("--executors", nargs="+", default=[None],
+                        help="ROS runs with each ACT_RCLPY_EXECUTOR (events | single | multi), side by side; "
+                             "default: the harness's default")
     parser.add_argument("--no-breakdown", action="store_true", help="no per-step timing (ratios only)")
     parser.add_argument("--json", default=None, help="also write all figures to this JSON file")
     args = parser.parse_args()
@@ -176,7 +180,7 @@ def main() -> int:
     from act_eval_orchestrator.runner import RunRequest, run_main
     from act_policy_node.core.execution import ExecutionConfig
     from act_policy_node.core.inference import ActPolicy
-    from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing
+    from act_sim_node.contract.spin import EXECUTOR_ENV, executor_name
     from act_sim_node.core.config import load_sim_config
 
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_eval_"))
@@ -201,42 +205,62 @@ def main() -> int:
     for mode in args.modes:
         policy = ActPolicy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
         local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
-        exp = {"name": f"bench_{mode}", "task": "transfer_cube", "pose_suite": str(suite),
-               "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
-               "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,
-               "arms": [{"name": mode, "policy": "act", "execution": mode,
-                         "checkpoints": {0: str(checkpoint)}}]}
-        exp_path = tmp / f"{mode}.yaml"
-        exp_path.write_text(json.dumps(exp))
-        timing_dir = tmp / f"timing_{mode}"
-        if not args.no_breakdown:
-            os.environ[TIMING_DIR_ENV] = str(timing_dir)
-        forget_process_timing("runner")
-        started = time.monotonic()
-        try:
-            run_main(RunRequest(config=exp_path, bags_root=tmp / "bags", progress=False, report=False))
-        finally:
-            os.environ.pop(TIMING_DIR_ENV, None)
-        run_wall = time.monotonic() - started
-        if not args.no_breakdown:
-            from act_sim_node.contract.timing import process_timing
-
-            process_timing("runner").write()
-            forget_process_timing("runner")
-        ros = [json.loads(p.read_text())["wall_time_s"]
-               for p in sorted((tmp / "bags" / f"bench_{mode}").glob("*/seed0/pose*/episode.json"))]
-        lo, ro = float(np.mean(local)), float(np.mean(ros))
-        results[mode] = {"in_process_s": local, "ros_s": ros, "ratio": ro / lo, "run_wall_s": run_wall,
-                         "in_process_rows": {k: _ms(v, n_steps) for k, v in local_rows.items()}}
-        if not args.no_breakdown:
-            rows, fixed = ros_breakdown(timing_dir, args.steps)
-            results[mode]["ros_rows"] = {k: _ms(v, n_steps) for k, v in (rows or {}).items()}
-            results[mode]["fixed"] = fixed
-    print(f"\n{'execution':18s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
+        for executor in args.executors:
+            if executor:
+                os.environ[EXECUTOR_ENV] = executor
+            label = f"{mode}/{executor_name()}"
+            results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local, local_rows,
+                                     run_main, RunRequest, n_steps)
+    print(f"\n{'execution/executor':26s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
           f"{'ROS episodes/min':>17s} {'run wall s':>11s}")
     for mode, r in results.items():
         lo, ro = float(np.mean(r["in_process_s"])), float(np.mean(r["ros_s"]))
-        print(f"{mode:18s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
+        print(f"{mode:26s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
+    print_breakdown(args, results, sim_cfg)
+    print(f"(bags and timing files of this run: {tmp}); load average now {os.getloadavg()[0]:.2f}")
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps(results, indent=1, default=str))
+    return 0
+
+
+def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps):
+    """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
+    from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
+
+    name = f"bench_{mode}_{executor}"
+    exp = {"name": name, "task": "transfer_cube", "pose_suite": str(suite),
+           "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
+           "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,
+           "arms": [{"name": mode, "policy": "act", "execution": mode,
+                     "checkpoints": {0: str(checkpoint)}}]}
+    exp_path = tmp / f"{name}.yaml"
+    exp_path.write_text(json.dumps(exp))
+    timing_dir = tmp / f"timing_{name}"
+    if not args.no_breakdown:
+        os.environ[TIMING_DIR_ENV] = str(timing_dir)
+    forget_process_timing("runner")
+    started = time.monotonic()
+    try:
+        run_main(RunRequest(config=exp_path, bags_root=tmp / "bags", progress=False, report=False))
+    finally:
+        os.environ.pop(TIMING_DIR_ENV, None)
+    run_wall = time.monotonic() - started
+    if not args.no_breakdown:
+        process_timing("runner").write()
+        forget_process_timing("runner")
+    ros = [json.loads(p.read_text())["wall_time_s"]
+           for p in sorted((tmp / "bags" / name).glob("*/seed0/pose*/episode.json"))]
+    lo, ro = float(np.mean(local)), float(np.mean(ros))
+    result = {"in_process_s": local, "ros_s": ros, "ratio": ro / lo, "run_wall_s": run_wall,
+              "in_process_rows": {k: _ms(v, n_steps) for k, v in local_rows.items()}}
+    if not args.no_breakdown:
+        rows, fixed = ros_breakdown(timing_dir, args.steps)
+        result["ros_rows"] = {k: _ms(v, n_steps) for k, v in (rows or {}).items()}
+        result["fixed"] = fixed
+    return result
+
+
+def print_breakdown(args, results, sim_cfg) -> None:
     if not args.no_breakdown:
         for mode, r in results.items():
             print(f"\n{mode}: ms; p50 / p99 over the samples (a step, or a model query), and their sum "
@@ -258,10 +282,6 @@ def main() -> int:
         print("\nrclpy deserialize_message alone, us per message (offline, same sizes): " + ", ".join(
             f"{k} {v / 1000:.1f}" for k, v in offline_deserialize_ns(sim_cfg.image_height_px,
                                                                       sim_cfg.image_width_px).items()))
-    print(f"(bags and timing files of this run: {tmp}); load average now {os.getloadavg()[0]:.2f}")
-    if args.json:
-        pathlib.Path(args.json).write_text(json.dumps(results, indent=1, default=str))
-    return 0
 
 
 if __name__ == "__main__":

@@ -14,8 +14,9 @@ from typing import List
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import SingleThreadedExecutor
 from std_srvs.srv import Trigger
+
+from act_sim_node.contract.spin import make_executor
 
 from .launch import NodeProcess
 from .recorder import EpisodeRecorder
@@ -43,7 +44,7 @@ class Controller:
 
     def __init__(self, recorder: EpisodeRecorder, sim_node_name: str = "act_sim"):
         self.recorder = recorder
-        self.executor = SingleThreadedExecutor(context=recorder.context)
+        self.executor = make_executor(context=recorder.context)
         self.executor.add_node(recorder)
         self.reset_client = recorder.create_client(Trigger, "reset")
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")

@@ -1,8 +1,8 @@
 """`spin_node`: the one `main()` body every harness node shares, and `guard` for callbacks.
 
-`spin_node` initializes rclpy, builds the node, spins until Ctrl-C / SIGTERM
-(ExternalShutdownException) and always tears down (node.close() if it has one, destroy_node,
-shutdown). Errors are told apart by *where* they happen:
+`spin_node` initializes rclpy, builds the node, spins it with `make_executor()` until Ctrl-C /
+SIGTERM (ExternalShutdownException) and always tears down (node.close() if it has one,
+destroy_node, shutdown). Errors are told apart by *where* they happen:
 
 - raised while building the node (bad parameters, config file, checkpoint): one line on stderr
   and exit code 2 - a configuration error;
@@ -14,14 +14,46 @@ shutdown). Errors are told apart by *where* they happen:
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import traceback
 from typing import Callable, Tuple, Type
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
 from .drops import DropLog
+
+
+#: Environment variable choosing the executor every harness node and the runner spin with.
+EXECUTOR_ENV = "ACT_RCLPY_EXECUTOR"
+#: "events": rclpy.experimental.EventsExecutor (C++; shipped with rclpy 7.1, measured fastest
+#: here: docs/performance.md); "single": SingleThreadedExecutor; "multi": MultiThreadedExecutor.
+EXECUTORS = ("events", "single", "multi")
+DEFAULT_EXECUTOR = "events"
+
+
+def executor_name() -> str:
+    """The executor `make_executor` builds: $ACT_RCLPY_EXECUTOR, else DEFAULT_EXECUTOR;
+    ValueError (one line) for another value."""
+    name = os.environ.get(EXECUTOR_ENV) or DEFAULT_EXECUTOR
+    if name not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={name!r}: want one of {', '.join(EXECUTORS)}")
+    return name
+
+
+def make_executor(context=None):
+    """A new executor of the kind `executor_name()` names, for `context` (None = default).
+    Callbacks run one at a time in all kinds the harness uses them with (one node each,
+    default mutually exclusive callback group)."""
+    name = executor_name()
+    if name == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if name == "multi":
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def guard(callback: Callable, drops: DropLog, kind: str) -> Callable:
@@ -44,14 +76,20 @@ def spin_node(make_node: Callable, program: str, args=None,
               config_errors: Tuple[Type[BaseException], ...] = (ValueError, FileNotFoundError)) -> int:
     """Build `make_node()` and spin it; returns the exit code (0 ok, 2 config error, 1 bug)."""
     rclpy.init(args=args)
-    node = None
+    node = executor = None
     try:
         try:
+            executor = make_executor()
             node = make_node()
         except config_errors as exc:
             print(f"{program}: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
             return 2
-        rclpy.spin(node)
+        executor.add_node(node)
+        # spin_once in a loop rather than spin(): rclpy 7.1's EventsExecutor.spin() does not
+        # return when a signal shuts the context down (it keeps a core busy); spin_once raises
+        # ExternalShutdownException (SIGTERM) or KeyboardInterrupt (SIGINT) as wanted.
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=0.25)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # escaped a callback: a bug of the node, not of its configuration
@@ -62,6 +100,8 @@ def spin_node(make_node: Callable, program: str, args=None,
         if node is not None:
             if hasattr(node, "close"):
                 node.close()
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
