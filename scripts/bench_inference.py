@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Benchmark: one ACT model query (predict_chunk) under torch's inference options, side by side,
+with how far each option's chunk is from the baseline's (0 = bit-identical).
+
+    source env.sh && python scripts/bench_inference.py [--checkpoint zoo/cpu_encoder_s0/best] \
+        [--queries 30] [--rounds 3] [--compile]
+
+Options (each alone, on top of the baseline: torch.no_grad, fp32, 1 intra-op thread, NCHW -
+what the policy node runs): torch.inference_mode; channels_last (model and input); bf16
+autocast (oneDNN, this CPU's AMX); 2 intra-op threads; torch.compile (--compile: compiling
+takes minutes here). Rounds interleave the options so that load drifts hit them alike; the
+figure is the median over all queries. Inputs are a real observation (the sim's first frame
+and joint positions of pose 0) so the numerics are those of an episode.
+"""
+import argparse
+import contextlib
+import pathlib
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch  # before MuJoCo (docs/known_issues.md)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=str(ROOT / "zoo/cpu_encoder_s0/best"))
+    parser.add_argument("--queries", type=int, default=30)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--compile", action="store_true")
+    args = parser.parse_args()
+    import yaml
+
+    from act_eval_orchestrator.core.inprocess import make_sim
+    from act_policy_node.core.execution import ExecutionConfig
+    from act_policy_node.core.inference import ActPolicy
+    from act_policy_node.core.normalization import preprocess_images
+    from act_sim_node.core.config import load_sim_config
+
+    torch.set_num_threads(1)
+    policy = ActPolicy(args.checkpoint, execution=ExecutionConfig(mode="temporal_ensemble"), device="cpu")
+    cfg = policy.config
+    sim = make_sim("transfer_cube", load_sim_config(ROOT / "config/sim_cpu.yaml"), 10)
+    pose = yaml.safe_load((ROOT / "config/poses/transfer_cube_50.yaml").read_text())["poses"][0]
+    obs = sim.reset(np.asarray(pose))
+    q = torch.as_tensor(policy.norm.normalize_qpos(obs.qpos), dtype=torch.float32)[None]
+    frames = np.stack([obs.images[c] for c in policy.camera_names])
+    x = preprocess_images(frames, cfg.image_height_px, cfg.image_width_px)[None]
+    model = policy.model
+
+    def run(q_, x_, m=model, ctx=torch.no_grad, autocast=False, threads=1):
+        torch.set_num_threads(threads)
+        with ctx():
+            with torch.autocast("cpu", dtype=torch.bfloat16) if autocast else contextlib.nullcontext():
+                out = m.predict_chunk(q_, x_)
+        torch.set_num_threads(1)
+        return out.float()
+
+    import copy
+
+    model_cl = copy.deepcopy(model).to(memory_format=torch.channels_last)
+    x_cl = x.contiguous(memory_format=torch.channels_last) if x.dim() == 4 else x
+    options = {
+        "baseline (no_grad, fp32, 1 thread)": lambda: run(q, x),
+        "inference_mode": lambda: run(q, x, ctx=torch.inference_mode),
+        "channels_last": lambda: run(q, x_cl, m=model_cl),
+        "bf16 autocast": lambda: run(q, x, autocast=True),
+        "2 intra-op threads": lambda: run(q, x, threads=2),
+    }
+    if args.compile:
+        compiled = copy.deepcopy(model)
+        compiled.predict_chunk = torch.compile(compiled.predict_chunk)
+        started = time.perf_counter()
+        run(q, x, m=compiled)
+        print(f"torch.compile: first call (compiling) {time.perf_counter() - started:.1f} s", flush=True)
+        options["torch.compile"] = lambda: run(q, x, m=compiled)
+    reference = run(q, x)
+    times = {name: [] for name in options}
+    diffs = {}
+    for name, fn in options.items():   # warm-up (oneDNN primitive creation) and numerics
+        fn()
+        diffs[name] = float((fn() - reference).abs().max())
+    for _ in range(args.rounds):
+        for name, fn in options.items():
+            for _ in range(args.queries // args.rounds or 1):
+                started = time.perf_counter_ns()
+                fn()
+                times[name].append(time.perf_counter_ns() - started)
+    base = statistics.median(times["baseline (no_grad, fp32, 1 thread)"])
+    import os
+
+    print(f"model query of {args.checkpoint} ({cfg.variant}, {cfg.image_height_px}x{cfg.image_width_px}, "
+          f"chunk {cfg.chunk_size_steps}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(f"{'option':38s} {'median ms':>10s} {'vs baseline':>12s} {'max |diff| (normalized)':>24s}")
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        print(f"{name:38s} {med / 1e6:10.2f} {med / base:12.3f} {diffs[name]:24.3g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
