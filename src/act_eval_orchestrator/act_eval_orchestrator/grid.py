@@ -89,6 +89,16 @@ def remove_stale_staging(cells: List[Episode], bags_root, cfg) -> None:
 
 @functools.lru_cache(maxsize=None)
 def _checkpoint_sha256_of(path: str) -> str:
+    """checkpoint_sha256, hashed once per file version (size, mtime, inode of both files):
+    every episode record names it, and hashing the cpu preset's 37 MB took 0.1-0.9 s an episode."""
+    from act_policy_node.core.checkpoint import checkpoint_paths
+
+    version = tuple((st.st_size, st.st_mtime_ns, st.st_ino) for st in map(os.stat, checkpoint_paths(path)))
+    return _checkpoint_sha256_cached(str(path), version)
+
+
+@functools.lru_cache(maxsize=64)
+def _checkpoint_sha256_cached(path: str, version: tuple) -> str:
     from act_policy_node.core.checkpoint import checkpoint_sha256
 
     return checkpoint_sha256(path)
