@@ -54,7 +54,7 @@ class ActPolicy:
         self.executor.reset()
         self.queries = 0
 
-    @torch.inference_mode()  # bit-identical to no_grad, and less bookkeeping (docs/performance.md)
+    @torch.no_grad()
     def predict_chunk(self, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
         """One model query. qpos (14,) as observed; images {camera: (H, W, 3) uint8}.
 
