@@ -25,15 +25,17 @@ def test_bad_fields_are_named(tmp_path):
         load_config(None, ["hidden_dim=30", "n_heads=8"])
     with pytest.raises(ValueError, match="variant"):
         load_config(None, variant="vae")
-    with pytest.raises(ValueError, match="unknown field.*hiden_dim"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) hiden_dim for PolicyConfig"):
         load_config(None, ["hiden_dim=3"])
-    with pytest.raises(ValueError, match="batch_size must be int"):
+    with pytest.raises(ValueError, match="batch_size: expected an integer, got 'abc'"):
         load_config(None, ["batch_size=abc"])
+    with pytest.raises(ValueError, match="lr: expected a finite number"):
+        load_config(None, ["lr=.nan"])
     bad = tmp_path / "bad.yaml"
     bad.write_text("hidden_dim: [1, 2\nbeta: 3\n")
     with pytest.raises(ValueError, match="malformed YAML"):
         load_config(bad)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="missing.yaml: no such config file"):
         load_config(tmp_path / "missing.yaml")
 
 

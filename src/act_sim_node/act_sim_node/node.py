@@ -9,6 +9,7 @@ a command and rejects stale, malformed or late commands: each is counted per kin
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -29,9 +30,11 @@ from .core.config import ConfigError, SimConfig, load_sim_config
 from .core.constants import JOINT_NAMES
 from .core.poses import PoseError, sample_initial_pose, validate_initial_pose
 from .core.sim import AlohaSim, CommandError, check_joint_command
+from .core.typed_config import from_ros_params, to_ros_params
 
-_SIM_FIELDS = ("task", "episode_length_steps", "human_length", "cameras", "image_height_px",
-               "image_width_px", "render_shadows", "render_offscreen_samples")
+#: The SimConfig fields, each a ROS parameter (typed_config.to_ros_params: 0 = the task's
+#: episode length, [""] = no cameras).
+_SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
 
 
 def _default_config_path() -> str:
@@ -48,12 +51,9 @@ class SimNode(Node):
         super().__init__("act_sim")
         config_path = self.declare_parameter("config", _default_config_path()).value
         base = load_sim_config(config_path) if config_path else SimConfig()
-        defaults = base.to_dict()
-        defaults["episode_length_steps"] = defaults["episode_length_steps"] or 0  # 0 = task default
-        values = {name: self.declare_parameter(name, defaults[name]).value for name in _SIM_FIELDS}
-        values["episode_length_steps"] = values["episode_length_steps"] or None
-        values["cameras"] = [c for c in values["cameras"] if c]
-        self.config = SimConfig(**values)
+        values = {name: self.declare_parameter(name, default).value
+                  for name, default in to_ros_params(base).items()}
+        self.config = from_ros_params(SimConfig, values, "sim parameters")
         self.declare_parameter("initial_pose", [0.0])   # [0.0] (unset) = draw one with pose_seed
         self.declare_parameter("pose_seed", 0)
         self.add_on_set_parameters_callback(self._check_parameters)

@@ -57,7 +57,9 @@ def test_config_loading_and_overrides(tmp_path):
 @pytest.mark.parametrize("text, needle", [
     ("task: [unclosed", "malformed YAML"),
     ("- a\n- b\n", "expected a mapping"),
-    ("tsak: insertion\n", "unknown setting"),
+    ("tsak: insertion\n", "unknown key\\(s\\) tsak for SimConfig"),
+    ("image_width_px: 80.5\n", "image_width_px: expected an integer"),
+    ("human_length: maybe\n", "human_length: expected true or false"),
     ("task: stacking\n", "task: unknown"),
     ("cameras: [wrist]\n", "unknown camera"),
     ("image_height_px: 4\n", "image_height_px"),

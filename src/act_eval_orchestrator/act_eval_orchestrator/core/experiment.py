@@ -17,6 +17,10 @@ training seed; arms are paired by seed. Example:
         checkpoints: {0: runs/noenc_s0/best, 1: runs/noenc_s1/best}
     compare: [with_encoder, without_encoder]    # difference = with_encoder minus without_encoder
 
+Loaded with the harness's one config loader (act_sim_node.core.typed_config): keys and types
+are checked against ExperimentConfig's fields and each arm against ArmConfig's parameters;
+`key=value` overrides (`act-eval run --set`) may set the OVERRIDABLE top-level fields.
+
 Relative paths (pose suite, sim config, checkpoints) are relative to the repository root: the
 `root` argument, else $ACT_HARNESS_ROOT, else the working directory. Paths are kept as written
 in the config (and in its hash), so the hash does not depend on where the checkout lives.
@@ -32,10 +36,10 @@ import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
 
-import yaml
-
 from act_policy_node.core.execution import MODES, ExecutionConfig
 from act_sim_node.core.tasks import get_task
+from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
+from act_sim_node.core.typed_config import parse_overrides as parse_key_values
 
 from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
@@ -50,7 +54,7 @@ OVERRIDABLE = ("name", "task", "pose_suite", "pose_indices", "episode_length_ste
                "sim_config", "record_images", "record_every_k")
 
 
-class ExperimentError(ValueError):
+class ExperimentError(ConfigError):
     """A bad experiment config; the message is one line naming the file and field."""
 
 
@@ -97,7 +101,8 @@ class ArmConfig:
     checkpoints: Dict[int, str]
     seeds: Optional[List[int]]
 
-    #: An arm's keys in experiment configs and in experiment.json (`to_dict`).
+    #: An arm's keys in experiment configs and in experiment.json (`to_dict`): the parameters
+    #: of __init__, which the config loader checks keys and types against.
     KEYS = ("name", "policy", "execution", "n_action_steps", "ensemble_k", "device", "checkpoints",
             "seeds")
 
@@ -212,43 +217,35 @@ class ExperimentConfig:
     compare: Optional[List[str]] = None
 
     def __post_init__(self):
+        check_fields(self)   # types as annotated; arms given as mappings become ArmConfigs
         _check_safe_name(self.name, "name")
         try:
             get_task(self.task)
         except ValueError as exc:
             raise ExperimentError(f"task: {exc}") from None
         for field in ("pose_suite", "sim_config"):
-            if not isinstance(getattr(self, field), str) or not getattr(self, field):
+            if not getattr(self, field):
                 raise ExperimentError(f"{field} must be a path string")
         if self.pose_indices != "all":
             indices = self.pose_indices
-            if (not isinstance(indices, list) or not indices
-                    or not all(_is_int(i) and i >= 0 for i in indices)
+            if (not isinstance(indices, list) or not indices or not all(i >= 0 for i in indices)
                     or len(set(indices)) != len(indices)):
                 raise ExperimentError("pose_indices must be 'all' or a non-empty list of "
                                       "distinct integers >= 0")
         if self.episode_length_steps is None:
             self.episode_length_steps = get_task(self.task).episode_length_steps
-        if not _is_int(self.episode_length_steps) or self.episode_length_steps < 1:
+        if self.episode_length_steps < 1:
             raise ExperimentError("episode_length_steps must be a positive integer")
         if self.record_images not in RECORD_IMAGE_MODES:
             raise ExperimentError(f"record_images={self.record_images!r}, expected one of "
                                   f"{RECORD_IMAGE_MODES}")
-        if not _is_int(self.record_every_k) or self.record_every_k < 1:
+        if self.record_every_k < 1:
             raise ExperimentError("record_every_k must be a positive integer")
         self._check_arms()
 
     def _check_arms(self):
-        if not isinstance(self.arms, list) or not self.arms:
+        if not self.arms:
             raise ExperimentError("arms must be a non-empty list")
-        built = []
-        for i, arm in enumerate(self.arms):
-            if isinstance(arm, dict):
-                arm = _build(ArmConfig, arm, f"arms[{i}]")
-            elif not isinstance(arm, ArmConfig):
-                raise ExperimentError(f"arms[{i}] must be a mapping")
-            built.append(arm)
-        self.arms = built
         names = [arm.name for arm in self.arms]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
@@ -258,8 +255,7 @@ class ExperimentConfig:
                 raise ExperimentError(f"compare: with {len(self.arms)} arms, name the two to "
                                       f"compare, e.g. compare: [{names[0]}, {names[1]}]")
             return
-        if (not isinstance(self.compare, list) or len(self.compare) != 2
-                or self.compare[0] == self.compare[1]):
+        if len(self.compare) != 2 or self.compare[0] == self.compare[1]:
             raise ExperimentError("compare must be a list of two different arm names [a, b]")
         for name in self.compare:
             if name not in names:
@@ -308,36 +304,12 @@ def resolve_path(path: str, root=None) -> pathlib.Path:
     return p if p.is_absolute() else repo_root(root) / p
 
 
-def _build(cls, values: Dict[str, Any], source: str):
-    known = set(getattr(cls, "KEYS", None) or (f.name for f in dataclasses.fields(cls)))
-    unknown = sorted(map(str, set(values) - known))
-    if unknown:
-        raise ExperimentError(f"{source}: unknown key(s) {', '.join(unknown)}; known keys are "
-                              f"{', '.join(sorted(known))}")
-    try:
-        return cls(**values)
-    except TypeError as exc:  # a missing required field
-        missing = re.findall(r"'(\w+)'", str(exc))
-        raise ExperimentError(f"{source}: missing required key(s) "
-                              f"{', '.join(missing) or str(exc)}") from None
-
-
 def parse_overrides(items: Optional[Iterable[str]]) -> Dict[str, Any]:
     """["key=value", ...] -> {key: value}, values parsed as YAML; keys must be OVERRIDABLE."""
-    out: Dict[str, Any] = {}
-    for item in items or ():
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ExperimentError(f"override {item!r}: expected key=value")
-        if key not in OVERRIDABLE:
-            raise ExperimentError(f"override {item!r}: {key!r} is not an overridable setting "
-                                  f"({', '.join(OVERRIDABLE)})")
-        try:
-            out[key] = yaml.safe_load(raw) if raw.strip() else None
-        except yaml.YAMLError:
-            raise ExperimentError(f"override {item!r}: value is not valid YAML") from None
-    return out
+    try:
+        return parse_key_values(items, allowed=OVERRIDABLE)
+    except ConfigError as exc:
+        raise ExperimentError(str(exc)) from None
 
 
 def load_experiment_suite(cfg: ExperimentConfig, root=None) -> Dict[str, Any]:
@@ -406,23 +378,14 @@ def load_experiment(path, overrides: Optional[Dict[str, Any]] = None, root=None,
         ExperimentError: one line, naming the file and the field.
     """
     path = pathlib.Path(path)
+    bad = [key for key in overrides or {} if key not in OVERRIDABLE]
+    if bad:
+        raise ExperimentError(f"{path}: override: {bad[0]!r} is not an overridable setting")
     try:
-        if not path.is_file():
-            raise ExperimentError("no such experiment config file")
-        try:
-            values = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ExperimentError(f"malformed YAML{where} "
-                                  f"({getattr(exc, 'problem', None) or 'parse error'})") from None
-        if not isinstance(values, dict):
-            raise ExperimentError(f"expected a mapping of settings, got {type(values).__name__}")
-        for key in overrides or {}:
-            if key not in OVERRIDABLE:
-                raise ExperimentError(f"override: {key!r} is not an overridable setting")
-        values.update(overrides or {})
-        cfg = _build(ExperimentConfig, values, "experiment")
+        cfg = load_config_file(ExperimentConfig, path, overrides)
+    except ConfigError as exc:   # already "path: key: ..."
+        raise ExperimentError(str(exc)) from None
+    try:
         select_cells(cfg, arms, seeds)
         if check_files:
             check_experiment_files(cfg, root, arms, seeds)

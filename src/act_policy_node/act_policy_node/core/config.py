@@ -1,16 +1,19 @@
 """PolicyConfig: every choice that defines an ACT model, its loss and its training run.
 
 One dataclass, loaded from `config/policy/<preset>.yaml` and optionally overridden by
-`key=value` strings (values parsed as YAML, so `beta=0`, `camera_names=[top]` work).
+`key=value` strings (values parsed as YAML, so `beta=0`, `camera_names=[top]` work), with the
+harness's one config loader (act_sim_node.core.typed_config: unknown keys and wrong types are
+refused by name; floats must be finite). Checkpoint sidecars store `to_dict()` and are read
+back with `config_from_dict`.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, List, Mapping, Optional
 
-import yaml
+from act_sim_node.core.typed_config import (ConfigError, build_config, check_fields, load_config_file,
+                                            parse_overrides)
 
 VARIANTS = ("encoder", "no_encoder", "noise")
 L1_NORMALIZATIONS = ("original", "valid_count")
@@ -72,7 +75,7 @@ class PolicyConfig:
         deterministic: torch.use_deterministic_algorithms (warn-only) for repeatable runs.
     """
 
-    camera_names: list = field(default_factory=lambda: ["top"])
+    camera_names: List[str] = field(default_factory=lambda: ["top"])
     image_height_px: int = 480
     image_width_px: int = 640
     state_dim: int = 14
@@ -88,7 +91,7 @@ class PolicyConfig:
     latent_dim: int = 32
     dropout: float = 0.1
     backbone: str = "resnet18"
-    backbone_weights: Any = None
+    backbone_weights: Optional[str] = None
     backbone_norm: str = "auto"
 
     variant: str = "encoder"
@@ -115,11 +118,8 @@ class PolicyConfig:
     deterministic: bool = True
 
     def __post_init__(self):
+        check_fields(self)   # types: int, float (finite), bool, str, list as annotated
         bad = []
-        for f in dataclasses.fields(self):
-            setattr(self, f.name, _coerce(f.name, getattr(self, f.name), _default_of(f), bad))
-        if bad:
-            raise ValueError("PolicyConfig: " + "; ".join(bad))
         positive = ("image_height_px", "image_width_px", "state_dim", "action_dim",
                     "chunk_size_steps", "hidden_dim", "n_heads", "ff_dim", "enc_layers",
                     "dec_layers", "vae_enc_layers", "latent_dim", "batch_size", "steps",
@@ -144,12 +144,10 @@ class PolicyConfig:
                               ("backbone", ("resnet18",))):
             if getattr(self, name) not in allowed:
                 bad.append(f"{name} must be one of {list(allowed)} (got {getattr(self, name)!r})")
-        if not self.camera_names or not all(isinstance(c, str) and c for c in self.camera_names):
+        if not self.camera_names or not all(self.camera_names):
             bad.append(f"camera_names must be a non-empty list of names (got {self.camera_names})")
-        if self.backbone_weights is not None and not isinstance(self.backbone_weights, str):
-            bad.append("backbone_weights must be a path string or null")
         if bad:
-            raise ValueError("PolicyConfig: " + "; ".join(bad))
+            raise ConfigError("PolicyConfig: " + "; ".join(bad))
 
     @property
     def has_encoder(self) -> bool:
@@ -169,91 +167,19 @@ class PolicyConfig:
         return config_from_dict({**self.to_dict(), **changes})
 
 
-def _default_of(f):
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    return f.default_factory()
+def config_from_dict(values: Mapping[str, Any], source: str = "policy config") -> PolicyConfig:
+    """Build a PolicyConfig from a mapping (a checkpoint sidecar's "config"); unknown keys and
+    wrong types are a ConfigError (a ValueError) naming them."""
+    return build_config(PolicyConfig, values, source)
 
 
-def _coerce(name, value, default, bad):
-    """Coerce `value` to the type of the field's default; record a message in `bad`."""
-    try:
-        if isinstance(default, bool):
-            if isinstance(value, bool):
-                return value
-            raise TypeError
-        if isinstance(default, int):
-            if isinstance(value, bool):
-                raise TypeError
-            if isinstance(value, float) and value.is_integer():
-                return int(value)
-            if isinstance(value, str):
-                return int(value)
-            if isinstance(value, int):
-                return value
-            raise TypeError
-        if isinstance(default, float):
-            if isinstance(value, bool):
-                raise TypeError
-            return float(value)
-        if isinstance(default, list):
-            if isinstance(value, (list, tuple)):
-                return list(value)
-            raise TypeError
-        if isinstance(default, str):
-            if isinstance(value, str):
-                return value
-            raise TypeError
-        return value
-    except (TypeError, ValueError):
-        bad.append(f"{name} must be {type(default).__name__} (got {value!r})")
-        return value
+def load_config(path, overrides: Iterable[str] = (), **explicit: Any) -> PolicyConfig:
+    """Load a preset YAML (None = the defaults), then apply `key=value` overrides, then
+    explicit keyword values (keywords whose value is None are skipped; the CLI's flags).
+    Raises ConfigError (a ValueError) naming the file and key."""
+    values = {**parse_overrides(overrides), **{k: v for k, v in explicit.items() if v is not None}}
+    return load_config_file(PolicyConfig, path, values, None if path is not None else "policy config")
 
 
-def config_from_dict(values: Mapping[str, Any]) -> PolicyConfig:
-    """Build a PolicyConfig from a mapping; unknown keys are an error naming them."""
-    if not isinstance(values, Mapping):
-        raise ValueError(f"policy config must be a mapping of fields (got {type(values).__name__})")
-    known = {f.name for f in dataclasses.fields(PolicyConfig)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"PolicyConfig: unknown field(s) {unknown}")
-    return PolicyConfig(**dict(values))
-
-
-def parse_overrides(items: Iterable[str]) -> dict:
-    """Parse `key=value` strings; each value is read as YAML (`1e-4` as a float too)."""
-    out = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"override {item!r} is not of the form key=value")
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"override {item!r}: bad value ({exc.__class__.__name__})") from None
-        out[key.strip()] = value
-    return out
-
-
-def load_config(path: str | Path | None, overrides: Iterable[str] = (),
-                **explicit: Any) -> PolicyConfig:
-    """Load a preset YAML, then apply `key=value` overrides, then explicit keyword values
-    (keywords whose value is None are skipped). Raises ValueError or FileNotFoundError."""
-    values: dict = {}
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"config file not found: {path}")
-        try:
-            loaded = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ValueError(f"malformed YAML in {path}{where}") from None
-        if loaded is not None and not isinstance(loaded, Mapping):
-            raise ValueError(f"{path}: expected a mapping of PolicyConfig fields")
-        values.update(loaded or {})
-    values.update(parse_overrides(overrides))
-    values.update({k: v for k, v in explicit.items() if v is not None})
-    return config_from_dict(values)
+__all__ = ["PolicyConfig", "ConfigError", "config_from_dict", "load_config", "parse_overrides",
+           "VARIANTS", "L1_NORMALIZATIONS", "SPLITS", "BACKBONE_NORMS", "RESUMABLE_FIELDS"]

@@ -1,23 +1,18 @@
 """SimConfig: the simulation's one typed config, loaded from config/sim*.yaml.
 
-`load_sim_config(path, overrides)` reads YAML (safe loader: no tags, nothing executes), rejects
-unknown keys by name, applies `key=value` overrides (values parsed as YAML scalars/lists), and
-validates in `__post_init__`.
+`load_sim_config(path, overrides)` reads it with the shared loader (typed_config.py: safe YAML,
+unknown keys and wrong types refused by name, `key=value` overrides from `parse_overrides`);
+ranges are checked in `__post_init__`. The sim node's ROS parameters are
+`typed_config.to_ros_params(SimConfig)` / `from_ros_params`.
 """
 from __future__ import annotations
 
 import dataclasses
-import pathlib
-from typing import Any, Dict, Iterable, List, Optional
-
-import yaml
+from typing import Any, Dict, List, Optional
 
 from .constants import SCENE_CAMERAS
 from .tasks import get_task, task_names
-
-
-class ConfigError(ValueError):
-    """A config file or override that cannot be used; the message names the field."""
+from .typed_config import ConfigError, check_fields, load_config_file, parse_overrides
 
 
 @dataclasses.dataclass
@@ -46,13 +41,11 @@ class SimConfig:
     render_offscreen_samples: int = 0
 
     def __post_init__(self):
-        if not isinstance(self.task, str) or self.task not in task_names():
+        check_fields(self)
+        if self.task not in task_names():
             raise ConfigError(f"task: unknown {self.task!r}; expected one of {', '.join(task_names())}")
-        if self.episode_length_steps is not None and int(self.episode_length_steps) < 1:
+        if self.episode_length_steps is not None and self.episode_length_steps < 1:
             raise ConfigError(f"episode_length_steps: must be >= 1, got {self.episode_length_steps}")
-        if isinstance(self.cameras, str):
-            raise ConfigError("cameras: must be a list of camera names, got a string")
-        self.cameras = list(self.cameras)
         for name in self.cameras:
             if name not in SCENE_CAMERAS:
                 raise ConfigError(f"cameras: unknown camera {name!r}; scene has {', '.join(SCENE_CAMERAS)}")
@@ -60,9 +53,9 @@ class SimConfig:
             raise ConfigError(f"cameras: duplicate names in {self.cameras}")
         for name in ("image_height_px", "image_width_px"):
             value = getattr(self, name)
-            if not isinstance(value, int) or not 8 <= value <= 2048:
+            if not 8 <= value <= 2048:
                 raise ConfigError(f"{name}: must be an integer in [8, 2048], got {value!r}")
-        if not isinstance(self.render_offscreen_samples, int) or not 0 <= self.render_offscreen_samples <= 16:
+        if not 0 <= self.render_offscreen_samples <= 16:
             raise ConfigError(f"render_offscreen_samples: must be in [0, 16], got {self.render_offscreen_samples!r}")
 
     @property
@@ -76,53 +69,10 @@ class SimConfig:
         return dataclasses.asdict(self)
 
 
-def parse_overrides(items: Iterable[str]) -> Dict[str, Any]:
-    """["key=value", ...] -> {key: value} with values parsed as YAML (so 3 is int, [a] a list)."""
-    out = {}
-    for item in items or ():
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"override {item!r}: expected key=value")
-        try:
-            out[key.strip()] = yaml.safe_load(raw) if raw.strip() else None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"override {item!r}: value is not valid YAML ({exc})") from None
-    return out
-
-
-def load_yaml_mapping(path) -> Dict[str, Any]:
-    """Read a YAML file that must hold a mapping; errors are ConfigError with the path."""
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such config file")
-    try:
-        loaded = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        first = str(exc).splitlines()[0] if str(exc) else "parse error"
-        raise ConfigError(f"{path}: malformed YAML ({first})") from None
-    if loaded is None:
-        return {}
-    if not isinstance(loaded, dict):
-        raise ConfigError(f"{path}: expected a mapping of settings, got {type(loaded).__name__}")
-    return loaded
-
-
-def build_dataclass(cls, values: Dict[str, Any], source: str):
-    """Instantiate dataclass `cls` from `values`, naming unknown keys and bad fields."""
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f"{source}: unknown setting(s) {', '.join(unknown)} for {cls.__name__}")
-    try:
-        return cls(**values)
-    except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{source}: {exc}") from None
-
-
 def load_sim_config(path=None, overrides: Optional[Dict[str, Any]] = None) -> SimConfig:
-    """SimConfig from an optional YAML file, then `overrides` on top."""
-    values: Dict[str, Any] = load_yaml_mapping(path) if path is not None else {}
-    values.update(overrides or {})
-    return build_dataclass(SimConfig, values, str(path) if path is not None else "sim config")
+    """SimConfig from an optional YAML file, then `overrides` on top (ConfigError naming the
+    file and key otherwise)."""
+    return load_config_file(SimConfig, path, overrides, None if path is not None else "sim config")
+
+
+__all__ = ["ConfigError", "SimConfig", "load_sim_config", "parse_overrides"]
