@@ -46,6 +46,7 @@ def main() -> int:
     args = parser.parse_args()
     from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
     from act_eval_orchestrator.runner import RunRequest, run_main
+    from act_policy_node.core.execution import ExecutionConfig
     from act_policy_node.core.inference import ActPolicy
     from act_sim_node.core.config import load_sim_config
 
@@ -62,7 +63,7 @@ def main() -> int:
     print(f"{'execution':18s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
           f"{'ROS episodes/min':>17s}")
     for mode in ("chunked", "temporal_ensemble"):
-        policy = ActPolicy(checkpoint, execution=mode)
+        policy = ActPolicy(checkpoint, execution=ExecutionConfig(mode))
         local = [rollout_in_process(sim, policy, pose, args.steps)["wall_time_s"] for pose in poses]
         exp = {"name": f"bench_{mode}", "task": "transfer_cube", "pose_suite": str(suite),
                "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,

@@ -9,6 +9,7 @@ import torch
 from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
 from act_eval_orchestrator.runner import RunRequest, run_main
+from act_policy_node.core.execution import ExecutionConfig
 from act_policy_node.core.inference import ActPolicy
 from act_sim_node.core.config import load_sim_config
 from nodeproc import ROOT
@@ -33,7 +34,7 @@ def test_ten_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, exec
     assert run_main(RunRequest(config=tmp_path / "exp.yaml", bags_root=tmp_path / "bags", progress=False,
                                report=False)) == 0
     torch.set_num_threads(1)
-    policy = ActPolicy(checkpoint, execution=execution)
+    policy = ActPolicy(checkpoint, execution=ExecutionConfig(execution))
     sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
     folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
     assert len(folders) == 10

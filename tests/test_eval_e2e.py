@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from act_policy_node.core.execution import ExecutionConfig
 from act_policy_node.core.inference import ActPolicy
 from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.runner import run_main
@@ -71,8 +72,7 @@ def test_run_records_every_episode_and_commands_match_the_policy(experiment):
                 obs.setdefault(step, {})[topic] = m
         assert sorted(obs) == list(range(STEPS + 1))
         torch.set_num_threads(1)
-        policy = ActPolicy(arm["checkpoints"][meta["seed"]], execution=arm["execution"],
-                           n_action_steps=arm.get("n_action_steps"))
+        policy = ActPolicy(arm["checkpoints"][meta["seed"]], execution=ExecutionConfig.from_record(meta))
         policy.reset()
         for step in range(STEPS):
             o = obs[step]
@@ -139,8 +139,7 @@ def test_ros_rollout_equals_the_in_process_rollout(experiment):
         d = tmp / "bags" / "e2e" / arm["name"] / "seed1" / "pose1"
         meta = json.loads((d / "episode.json").read_text())
         torch.set_num_threads(1)
-        policy = ActPolicy(arm["checkpoints"][1], execution=arm["execution"],
-                           n_action_steps=arm.get("n_action_steps"))
+        policy = ActPolicy(arm["checkpoints"][1], execution=ExecutionConfig.from_record(meta))
         local = rollout_in_process(sim, policy, meta["initial_pose"], STEPS)
         recorded = {}
         for _topic, _, _, m in read_bag_messages(d, topics=["/joint_states"]):

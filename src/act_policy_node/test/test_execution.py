@@ -69,8 +69,8 @@ def test_chunk_queue_executes_open_loop_and_requeries():
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="n_action_steps"):
         ChunkQueue(10, 11)
-    with pytest.raises(ValueError, match="execution"):
-        make_executor("ensemble", 10)
+    with pytest.raises(TypeError, match="ExecutionConfig"):
+        make_executor("temporal_ensemble", 10)   # a bare mode string: the old form is gone
     with pytest.raises(ValueError, match="chunk must be"):
         TemporalEnsembler(4).step(np.zeros((3, 2)))
 
@@ -112,7 +112,7 @@ def test_execution_config_refuses_bad_fields_naming_them(kwargs, field):
     assert "\n" not in str(err.value)
 
 
-def test_make_executor_takes_a_config_and_the_old_form():
+def test_make_executor_takes_a_config():
     from act_policy_node.core.execution import ExecutionConfig
 
     q = make_executor(ExecutionConfig("chunked", 3), chunk_size=4)
@@ -120,7 +120,5 @@ def test_make_executor_takes_a_config_and_the_old_form():
     assert make_executor(ExecutionConfig(), 6).n_action_steps == 6
     e = make_executor(ExecutionConfig("temporal_ensemble", ensemble_k=0.2), 4)
     assert isinstance(e, TemporalEnsembler) and e.k == 0.2
-    old = make_executor("temporal_ensemble", 4, None, 0.2)  # the old positional form
-    assert isinstance(old, TemporalEnsembler) and old.k == 0.2
     with pytest.raises(ValueError, match="n_action_steps"):
         make_executor(ExecutionConfig("chunked", 5), chunk_size=4)

@@ -1,4 +1,4 @@
-"""ActPolicy holds an ExecutionConfig; the old keyword form gives the very same commands."""
+"""ActPolicy holds an ExecutionConfig (the only form it takes) and shares ServedPolicy's reset / camera check."""
 import numpy as np
 import pytest
 import torch
@@ -25,25 +25,34 @@ def _commands(policy, n=11):
                      for _ in range(n)])
 
 
-def test_execution_config_and_the_old_keywords_agree(stem):
+def test_execution_config_sets_the_commands(stem):
     default = ActPolicy(stem)
     assert default.execution_config == ExecutionConfig() and default.execution == "chunked"
     cmds = _commands(default)
     assert default.queries == 2  # chunk 8: queried at steps 0 and 8
-    for new, old in [
-        (ExecutionConfig(), {"execution": "chunked"}),
-        (ExecutionConfig("chunked", 3), {"execution": "chunked", "n_action_steps": 3}),
-        (ExecutionConfig("temporal_ensemble", ensemble_k=0.2),
-         {"execution": "temporal_ensemble", "n_action_steps": 0, "ensemble_k": 0.2}),
-    ]:
-        a, b = ActPolicy(stem, execution=new), ActPolicy(stem, **old)
-        assert a.execution_config == b.execution_config == new
-        np.testing.assert_array_equal(_commands(a), _commands(b))
     np.testing.assert_array_equal(_commands(ActPolicy(stem, ExecutionConfig())), cmds)
+    every3 = ActPolicy(stem, execution=ExecutionConfig("chunked", 3))
+    np.testing.assert_array_equal(_commands(every3)[:3], cmds[:3])   # the same first chunk
+    assert every3.queries == 4  # queried at steps 0, 3, 6, 9
+    ensemble = ActPolicy(stem, execution=ExecutionConfig("temporal_ensemble", ensemble_k=0.2))
+    _commands(ensemble)
+    assert ensemble.queries == 11 and ensemble.execution == "temporal_ensemble"
 
 
 def test_settings_outside_the_config_are_refused(stem):
-    with pytest.raises(ValueError, match="inside the ExecutionConfig"):
+    with pytest.raises(TypeError, match="ExecutionConfig"):
+        ActPolicy(stem, "chunked")   # the old keyword form is gone
+    with pytest.raises(TypeError):
         ActPolicy(stem, ExecutionConfig(), n_action_steps=3)
     with pytest.raises(ValueError, match="n_action_steps"):
         ActPolicy(stem, ExecutionConfig("chunked", 9))  # beyond the chunk of 8
+
+
+def test_reset_and_the_camera_check_are_shared(stem):
+    policy = ActPolicy(stem)
+    with pytest.raises(ValueError, match=r"lacks camera\(s\) \['top'\]"):
+        policy.act(np.zeros(14), {"angle": np.zeros((24, 32, 3), np.uint8)})
+    first = _commands(policy)
+    policy.act(np.zeros(14), {"top": np.zeros((24, 32, 3), np.uint8)})
+    np.testing.assert_array_equal(_commands(policy), first)   # _commands resets first
+    assert len(policy.sha256) == 64

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Mapping, Optional
 
 import numpy as np
 
@@ -177,16 +177,11 @@ class TemporalEnsembler:
         return action
 
 
-def make_executor(config: Union[ExecutionConfig, str], chunk_size: int,
-                  n_action_steps: Optional[int] = None, k: float = 0.01):
-    """ExecutionConfig (mode "chunked" -> ChunkQueue, "temporal_ensemble" -> TemporalEnsembler)
-    for a model with `chunk_size` actions per chunk.
-
-    The old form `make_executor(mode, chunk_size, n_action_steps, k)` still works (it builds
-    the ExecutionConfig); pass an ExecutionConfig in new code.
-    """
+def make_executor(config: ExecutionConfig, chunk_size: int):
+    """The executor of `config` (mode "chunked" -> ChunkQueue, "temporal_ensemble" ->
+    TemporalEnsembler) for a model with `chunk_size` actions per chunk."""
     if not isinstance(config, ExecutionConfig):
-        config = ExecutionConfig(config, n_action_steps, k)
+        raise TypeError(f"make_executor takes an ExecutionConfig (got {type(config).__name__})")
     if config.mode == "chunked":
         return ChunkQueue(chunk_size, config.n_action_steps)
     return TemporalEnsembler(chunk_size, config.ensemble_k)

@@ -17,8 +17,9 @@ from typing import Dict, Optional
 import numpy as np
 import torch
 
-from .execution import ExecutionConfig, make_executor
+from .execution import ExecutionConfig
 from .lerobot_checkpoint import IMAGE_PREFIX, LeRobotCheckpoint, load_lerobot_checkpoint
+from .served_policy import ServedPolicy
 
 
 def execution_of(ckpt: LeRobotCheckpoint) -> ExecutionConfig:
@@ -28,7 +29,7 @@ def execution_of(ckpt: LeRobotCheckpoint) -> ExecutionConfig:
     return ExecutionConfig("chunked", n_action_steps=ckpt.n_action_steps)
 
 
-class LeRobotActPolicy:
+class LeRobotActPolicy(ServedPolicy):
     """Serve one LeRobot ACT folder.
 
     Args:
@@ -37,41 +38,26 @@ class LeRobotActPolicy:
         device: "cpu" or "cuda".
         cameras: cameras the caller can provide (a checkpoint needing others is refused).
 
-    Attributes as ActPolicy: `checkpoint`, `model`, `config` (our PolicyConfig),
-    `execution_config`, `execution`, `camera_names`, `queries`, `sha256`.
+    Attributes as ActPolicy (ServedPolicy's): `checkpoint`, `model`, `config` (our
+    PolicyConfig), `execution_config`, `execution`, `camera_names`, `queries`, `sha256`;
+    `reset()` as there.
     """
 
     def __init__(self, folder, execution: Optional[ExecutionConfig] = None, device: str = "cpu",
                  cameras=None):
-        self.checkpoint = load_lerobot_checkpoint(folder, device=device, cameras=cameras)
-        self.model, self.config = self.checkpoint.model, self.checkpoint.config
-        self.execution_config = execution if execution is not None else execution_of(self.checkpoint)
-        self.execution = self.execution_config.mode
-        self.executor = make_executor(self.execution_config, self.config.chunk_size_steps)
-        self.camera_names = list(self.config.camera_names)
-        self.device = device
-        self.queries = 0
+        loaded = load_lerobot_checkpoint(folder, device=device, cameras=cameras)
+        self._serve(loaded, execution if execution is not None else execution_of(loaded), device)
+        self.model = loaded.model
         ck = self.checkpoint
         self._state = _on(ck.state_norm, device)
         self._images = {c: _on(n, device) for c, n in ck.image_norms.items()}
         self._action = ck.action_norm  # applied on the CPU to each executed action
 
-    @property
-    def sha256(self) -> str:
-        return self.checkpoint.sha256
-
-    def reset(self) -> None:
-        """Start a new episode: clear the chunk queue or the ensemble."""
-        self.executor.reset()
-        self.queries = 0
-
     @torch.no_grad()
     def predict_normalized(self, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
         """One model query -> (chunk, 14) float32 actions in LeRobot's normalized space."""
         h, w = self.config.image_height_px, self.config.image_width_px
-        missing = [c for c in self.camera_names if c not in images]
-        if missing:
-            raise ValueError(f"observation lacks camera(s) {missing} the checkpoint needs")
+        self.check_cameras(images)
         q = np.asarray(qpos)
         if q.shape != (self.config.state_dim,):
             raise ValueError(f"qpos must be ({self.config.state_dim},), got {q.shape}")
