@@ -14,7 +14,7 @@ from act_sim_node.core.demos import DemoRecorder, generate_demos, plan_attempt
 from act_sim_node.core.poses import PoseError, sample_initial_pose, validate_initial_pose
 from act_sim_node.core.rewards import MAX_REWARD, is_success
 from act_sim_node.core.scenes import load_model, scene_xml
-from act_sim_node.core.scripted import ScriptedPolicy
+from act_sim_node.core.trajectory import WaypointTrajectory
 from act_sim_node.core.sim import AlohaEESim, AlohaSim
 from act_sim_node.core.tasks import (TASKS, Task, TaskObject, get_task, object_pose_from_state,
                                      task_names)
@@ -103,10 +103,10 @@ def test_a_third_task_object_is_accepted_by_every_task_function():
         validate_initial_pose(third, [0.15, 0.5, 0.05, 1, 0, 0, 0])   # inside transfer_cube's range
     assert scene_xml(third, True) == scene_xml("transfer_cube", True)
     assert load_model(third).nq == third.model_nq
-    original = ScriptedPolicy("transfer_cube", pose)
-    np.testing.assert_array_equal(ScriptedPolicy(third, pose)(150), original(150))
+    original = WaypointTrajectory("transfer_cube", pose)
+    np.testing.assert_array_equal(WaypointTrajectory(third, pose)(150), original(150))
     with pytest.raises(ValueError, match="planted_choice exists only for transfer_cube"):
-        ScriptedPolicy(third, pose, planted_choice=0)
+        WaypointTrajectory(third, pose, planted_choice=0)
     state = np.concatenate([[0.0], np.zeros(16), pose, np.zeros(30)])
     np.testing.assert_array_equal(object_pose_from_state(third, state), pose)
     with pytest.raises(ValueError, match="Task.objects"):

@@ -1,4 +1,4 @@
-"""Scripted demonstrations: waypoint policy in the end-effector scene, joint trajectory
+"""Scripted demonstrations: the waypoint trajectory in the end-effector scene, joint trajectory
 replayed in the joint-space scene, only successful replays kept (as the original ACT does).
 
 Layering: `DemoRecorder.record` (one attempt) -> `generate_demos` (attempts until N kept,
@@ -30,7 +30,7 @@ from .poses import sample_initial_pose
 from .provenance import code_revision
 from .rewards import MAX_REWARD, is_success
 from .scenes import STIFF_WELD_SOLIMP
-from .scripted import ScriptedPolicy
+from .trajectory import WaypointTrajectory
 from .sim import AlohaEESim, AlohaSim
 from .staging import StagingFolder, remove_stale_partials
 from .tasks import get_task, planted_choice_tasks
@@ -77,17 +77,17 @@ def plan_attempt(task: str, seed: int, attempt: int, planted: bool):
 
 def scripted_joint_targets(ee_sim: AlohaEESim, task: str, initial_pose, steps: int,
                            planted_choice: Optional[int] = None):
-    """Roll the scripted waypoint policy out in the end-effector scene; return the joint
+    """Roll the task's WaypointTrajectory out in the end-effector scene; return the joint
     trajectory to replay: (steps, 14) targets (command at step t = the rollout's joint
     positions at t, with the commanded gripper openings) and the rollout's max reward."""
-    policy = ScriptedPolicy(task, initial_pose, planted_choice=planted_choice)
+    trajectory = WaypointTrajectory(task, initial_pose, planted_choice=planted_choice)
     obs = ee_sim.reset(initial_pose)
     joint_targets = np.empty((steps, N_JOINTS))
     for t in range(steps):
         target = obs.qpos.copy()
         target[[6, 13]] = ee_sim.gripper_commands()  # commanded, not measured, grippers
         joint_targets[t] = target
-        obs = ee_sim.step(policy(t))
+        obs = ee_sim.step(trajectory(t))
     return joint_targets, obs.max_reward
 
 

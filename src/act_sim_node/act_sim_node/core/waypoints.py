@@ -1,7 +1,7 @@
 """Scripted waypoint plans of the tasks, for the end-effector scenes.
 
 A plan is two lists of waypoints (left arm, right arm): time step, mocap xyz (m), quaternion
-(w, x, y, z) and normalized gripper opening (0 closed, 1 open). `scripted.ScriptedPolicy`
+(w, x, y, z) and normalized gripper opening (0 closed, 1 open). `trajectory.WaypointTrajectory`
 interpolates linearly between them, as the original ACT scripted policies do. The waypoint
 timings and offsets are the original's (REFERENCE section 2).
 
@@ -122,5 +122,5 @@ def transfer_cube_plan(object_pose: np.ndarray, planted_choice: Optional[int] = 
 
 def insertion_plan(object_pose: np.ndarray, planted_choice: Optional[int] = None) -> Plan:
     """Insertion plan from its (14,) pose (peg then socket). Insertion has no planted variant
-    (its registry entry lists no choices, so `ScriptedPolicy` refuses one before calling)."""
+    (its registry entry lists no choices, so `WaypointTrajectory` refuses one before calling)."""
     return insertion_waypoints(object_pose[:3], object_pose[7:10])

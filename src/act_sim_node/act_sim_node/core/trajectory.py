@@ -1,4 +1,8 @@
-"""The scripted waypoint policy: end-effector commands interpolated between a task's waypoints.
+"""WaypointTrajectory: a task's scripted waypoint plan as end-effector commands per step.
+
+The open-loop end-effector trajectory that the scripted demonstrations follow in the
+end-effector scene (demos.py); the closed-loop policy object that the scripted node and the
+audit serve is act_policy_node.core.scripted.ScriptedPolicy, built on top of the demonstrations.
 
 Each arm follows the list of waypoints of its task's plan (waypoints.py, named by the task's
 registry entry): time step, mocap xyz, quaternion, gripper opening, linearly interpolated
@@ -20,7 +24,7 @@ def _interpolate(a: Waypoint, b: Waypoint, step: int):
             a.gripper + (b.gripper - a.gripper) * frac)
 
 
-class ScriptedPolicy:
+class WaypointTrajectory:
     """End-effector commands for every step of one episode, from the initial object pose.
 
     Args:
