@@ -30,7 +30,6 @@ MAX_EPISODE_STEPS = 100_000
 MAX_RECORD_BYTES = 64 * 1024 * 1024
 MAX_TEXT = 4096          # characters of a path or name
 MAX_POSE_VALUES = 64     # values of an initial pose
-EXECUTIONS = ("chunked", "temporal_ensemble", "scripted")
 RECORD_IMAGE_MODES = ("all", "every_k", "none")
 _SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 _HEX64 = re.compile(r"[0-9a-f]{64}")
@@ -104,13 +103,16 @@ def _policy(v) -> Optional[str]:
     return _text(64, choices=policy_names())(v)
 
 
+def _execution(v) -> Optional[str]:
+    from .policy_kinds import recorded_executions
+
+    return _text(32, choices=recorded_executions())(v)
+
+
 def _task(v) -> Optional[str]:
-    try:
-        from act_sim_node.core.tasks import task_names
-        names = tuple(task_names())
-    except ImportError:   # before the sim core's task registry
-        from act_sim_node.core.poses import TASKS as names
-    return _text(64, choices=tuple(names))(v)
+    from act_sim_node.core.tasks import task_names
+
+    return _text(64, choices=tuple(task_names()))(v)
 
 
 def _frames(v) -> Optional[str]:
@@ -171,7 +173,7 @@ FIELDS: Tuple[Field, ...] = (
     Field("policy", _policy, "policy kind (core/policy_kinds.py)"),
     Field("checkpoint", _text(optional=True), "checkpoint path as in the config; null if none"),
     Field("checkpoint_sha256", _text(128, optional=True), "sha256 of the checkpoint; null if none"),
-    Field("execution", _text(32, choices=EXECUTIONS), "execution mode ('scripted' for scripted)"),
+    Field("execution", _execution, "execution mode (policy_kinds.recorded_executions: 'scripted' for scripted)"),
     Field("n_action_steps", _int(1, MAX_EPISODE_STEPS, optional=True), "chunked: steps per query; null = chunk"),
     Field("ensemble_k", _number, "temporal ensemble weight decay k"),
     Field("episode_length_steps", _int(1, MAX_EPISODE_STEPS), "control steps T"),

@@ -36,17 +36,16 @@ import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
 
-from act_policy_node.core.execution import MODES, ExecutionConfig
+from act_policy_node.core.execution import ExecutionConfig
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
 
+from .episode_record import RECORD_IMAGE_MODES
 from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
 
 POLICIES = policy_names()
-EXECUTIONS = MODES   # the execution modes (act_policy_node.core.execution)
-RECORD_IMAGE_MODES = ("all", "every_k", "none")
 # Folder-safe: starts with a letter or digit, then letters, digits, '_', '-', '.'.
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 #: Top-level fields that `key=value` overrides may set (arms and compare are structured).

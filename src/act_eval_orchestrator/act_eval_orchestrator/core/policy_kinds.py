@@ -21,6 +21,8 @@ from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
+from act_policy_node.core.execution import MODES as EXECUTION_MODES
+
 
 def _resolve(path: str, root=None):
     from .experiment import resolve_path  # lazily: experiment.py derives POLICIES from here
@@ -39,6 +41,8 @@ class PolicyKind:
         node_params: (arm, seed, task, steps) -> {parameter: value} for the node.
         execution_record: arm -> the `execution` string episode.json records.
         make_repolicy: (arm, seed, task, steps, root) -> RePolicy (see the module docstring).
+        recorded_executions: every string `execution_record` can give (episode records are
+            checked against the union over the kinds).
     """
 
     name: str
@@ -47,6 +51,7 @@ class PolicyKind:
     node_params: Callable[[Any, int, str, int], Dict[str, object]]
     execution_record: Callable[[Any], str]
     make_repolicy: Callable[..., Any]
+    recorded_executions: Tuple[str, ...]
 
     def checkpoint(self, arm, seed: int) -> Optional[str]:
         """The checkpoint path (as written in the config) of (arm, seed); None if none needed."""
@@ -115,9 +120,10 @@ def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> Scri
 
 #: Every policy kind by name.
 POLICY_KINDS: Dict[str, PolicyKind] = {
-    "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution, _act_repolicy),
+    "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution, _act_repolicy,
+                      recorded_executions=EXECUTION_MODES),
     "scripted": PolicyKind("scripted", "scripted_policy", False, _scripted_params,
-                           lambda arm: "scripted", _scripted_repolicy),
+                           lambda arm: "scripted", _scripted_repolicy, recorded_executions=("scripted",)),
 }
 
 
@@ -128,6 +134,11 @@ def policy_kind(name: str) -> PolicyKind:
     except (KeyError, TypeError):
         raise ValueError(f"policy {name!r} is not a known policy kind "
                          f"({', '.join(POLICY_KINDS)})") from None
+
+
+def recorded_executions() -> Tuple[str, ...]:
+    """Every `execution` an episode record may hold (the kinds' recorded_executions, in order)."""
+    return tuple(dict.fromkeys(e for kind in POLICY_KINDS.values() for e in kind.recorded_executions))
 
 
 def policy_names() -> Tuple[str, ...]:
