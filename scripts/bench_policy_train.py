@@ -92,7 +92,8 @@ def bench_preset(name, overrides, batch, steps, warmup, device):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=["cpu", "paper"])
+    presets = sorted(f.stem for f in (ROOT / "config/policy").glob("*.yaml"))   # cpu, paper
+    p.add_argument("--presets", nargs="+", default=presets, choices=presets)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--steps", type=int, default=10, help="timed steps per variant, cpu preset")
     p.add_argument("--paper-steps", type=int, default=2, help="timed steps per variant, paper")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from act_sim_node.contract.spin import spin_node
-from act_sim_node.core.tasks import object_pose_from_state
+from act_sim_node.core.tasks import get_task, object_pose_from_state, task_names
 
 from .core.scripted import ScriptedPolicy
 from .lockstep import LockstepController
@@ -22,8 +22,9 @@ from .lockstep import LockstepController
 class ScriptedPolicyNode(LockstepController):
     def __init__(self):
         super().__init__("scripted_policy", cameras=(), want_sim_state=True)
-        self.task = self.declare_parameter("task", "transfer_cube").value
-        self.horizon_steps = int(self.declare_parameter("episode_length_steps", 400).value)
+        self.task = self.declare_parameter("task", task_names()[0]).value
+        default_steps = get_task(self.task).episode_length_steps   # ValueError: unknown task
+        self.horizon_steps = int(self.declare_parameter("episode_length_steps", default_steps).value)
         self.policy = ScriptedPolicy(self.task, self.horizon_steps)
         self.planned = False
         self.get_logger().info(f"scripted {self.task} policy ready")

@@ -36,11 +36,6 @@ def stamp_for_step(step: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def step_for_stamp(stamp) -> Optional[int]:
-    """Control step whose stamp is exactly `stamp` (a builtin_interfaces/Time), else None."""
-    return step_from_stamp(getattr(stamp, "sec", None), getattr(stamp, "nanosec", None))
-
-
 def header_key(msg) -> Optional[Key]:
     """(episode, step) of a stamped message's header, or None when it does not parse."""
     header = getattr(msg, "header", None)
