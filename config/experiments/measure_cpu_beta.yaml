@@ -1,7 +1,7 @@
-# The issue-3 measurement checkpoints through the harness (docs/policy.md): cpu preset, CVAE
+# The issue-3 measurement checkpoints through the harness (docs/results/policy_beta_latent_probe.md): cpu preset, CVAE
 # encoder trained 2000 steps at beta 10 and at beta 0, seed 0, on data/transfer_cube_50;
 # 20 poses of the shared suite, chunked execution, z = 0 at inference. The checkpoints live in
-# runs/ (git-ignored): recreate them with the act-policy train commands in docs/policy.md.
+# runs/ (git-ignored): recreate them with the act-policy train commands in docs/results/policy_beta_latent_probe.md.
 name: measure_cpu_beta
 task: transfer_cube
 pose_suite: config/poses/transfer_cube_50.yaml

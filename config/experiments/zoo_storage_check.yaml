@@ -1,5 +1,6 @@
-# bf16 storage check (docs/policy.md, deviation 14): the zoo's bf16 exports against the float32
-# best checkpoints they were exported from. Needs the trained runs in runs/zoo/ (git-ignored):
+# bf16 storage check (docs/results/zoo_bf16_storage.md; why: docs/policy.md, deviation 14):
+# the zoo's bf16 exports against the float32 best checkpoints they were exported from.
+# Needs the trained runs in runs/zoo/ (git-ignored):
 #   act-eval run config/experiments/zoo_storage_check.yaml --workers 2
 name: zoo_storage_check
 task: transfer_cube

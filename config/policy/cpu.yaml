@@ -1,6 +1,6 @@
 # A reduced ACT that trains at a useful rate on 2 CPU cores (REFERENCE section 8: 8000 steps,
 # ~48 min, 19/20 successes on scripted Transfer Cube). Measured here with
-# scripts/bench_policy_train.py (see docs/policy.md for the numbers).
+# scripts/bench_policy_train.py (numbers: docs/results/policy_train_step_time.md).
 
 # Robot and images
 camera_names: [top]
