@@ -93,7 +93,7 @@ def test_report_two_tasks_aggregate_and_compare_flag(tmp_path, capsys):
     assert agg["difference"]["mean"] == pytest.approx(-0.25)
     assert agg["difference"]["sd"] == pytest.approx(0.125)
     md = (out_dir / "results.md").read_text()
-    assert "| Arm | Transfer Cube | Insertion | Aggregate |" in md
+    assert "| Arm | Transfer Cube | Bimanual Insertion | Aggregate |" in md
     assert "without_encoder minus with_encoder" in md and "| Aggregate | -25.0 | 12.5 |" in md
     assert (out_dir / "results.png").stat().st_size > 1000
     assert not (cube / "results.json").exists()

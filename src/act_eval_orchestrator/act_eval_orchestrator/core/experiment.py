@@ -34,7 +34,7 @@ import json
 import os
 import pathlib
 import re
-from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
 from act_policy_node.core.execution import ExecutionConfig
 from act_sim_node.core.tasks import get_task
@@ -436,10 +436,3 @@ def select_cells(cfg: ExperimentConfig, arms: Optional[Iterable[str]] = None,
 def episode_relpath(experiment: str, arm: str, seed: int, pose_index: int) -> pathlib.Path:
     """Folder of one episode under the bags root: <experiment>/<arm>/seed<k>/pose<i>."""
     return pathlib.Path(experiment) / arm / f"seed{seed}" / f"pose{pose_index}"
-
-
-def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
-    """Alias of core/experiment_record.py's reader (its home, beside the writer) for old callers."""
-    from .experiment_record import load_experiment_record as load
-
-    return load(exp_dir)

@@ -21,12 +21,14 @@ import yaml
 from . import episode_stats, stats
 from .episode_record import (EPISODE_FILE, EpisodeRecordError, experiment_disagreements,
                              read_episode_record, regular_file_problem)
-from .experiment import (episode_grid, load_experiment_record,
-                         load_experiment_suite)
+from act_sim_node.core.tasks import get_task, task_names
+
+from .experiment import episode_grid, load_experiment_suite
+from .experiment_record import load_experiment_record
 from .scoring import N_STAGES, score_episode
 
 RESULTS_FORMAT = "act-results/1"
-TASK_TITLES = {"transfer_cube": "Transfer Cube", "insertion": "Insertion"}
+TASK_TITLES = {name: get_task(name).title for name in task_names()}   # the task registry's titles
 
 
 class ReportError(ValueError):
