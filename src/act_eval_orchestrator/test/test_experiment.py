@@ -34,7 +34,7 @@ def test_valid_config_defaults_hash_and_grid(root):
     cfg = load_experiment(_write(root, values), root=root)
     assert cfg.episode_length_steps == 400 and cfg.sim_config == "config/sim_cpu.yaml"
     assert cfg.arm("with_encoder").seeds == [0, 1]
-    assert cfg.arm("with_encoder").ensemble_k == 0.01 and cfg.arm("with_encoder").device == "cpu"
+    assert cfg.arm("with_encoder").execution_config.ensemble_k == 0.01 and cfg.arm("with_encoder").device == "cpu"
     suite = load_experiment_suite(cfg, root)
     grid = episode_grid(cfg, suite)
     assert len(grid) == 2 * 2 * 4 and len(set(grid)) == len(grid)
@@ -160,7 +160,7 @@ def test_an_arm_holds_one_execution_config_built_from_its_yaml_keys(root):
     cfg = load_experiment(_write(root, values), root=root)
     assert cfg.arms[0].execution_config == ExecutionConfig("chunked", 25, 0.01)
     assert cfg.arms[1].execution_config == ExecutionConfig()          # its one default
-    assert (cfg.arms[0].execution, cfg.arms[0].n_action_steps) == ("chunked", 25)
+    assert not hasattr(cfg.arms[0], "n_action_steps")   # one home: arm.execution_config
     record = cfg.to_dict()["arms"][0]
     assert {k: record[k] for k in ("execution", "n_action_steps", "ensemble_k")} == {
         "execution": "chunked", "n_action_steps": 25, "ensemble_k": 0.01}

@@ -41,7 +41,8 @@ from .bagcheck import BagReadError, check_score, check_storage, check_structure,
 from .episode_record import (EPISODE_FILE, KEYS as EPISODE_KEYS, EpisodeRecordError,  # noqa: F401
                              experiment_disagreements, read_episode_record)
 from .experiment import (ExperimentConfig, ExperimentError, episode_grid, experiment_hash,
-                         load_experiment_record, load_experiment_suite, resolve_path)
+                         load_experiment_suite, resolve_path)
+from .experiment_record import load_experiment_record
 from .policy_kinds import policy_kind
 from .pose_suite import SuiteError, load_pose_suite
 from .resim import replay_episode

@@ -348,8 +348,8 @@ def experiment_disagreements(record: Dict[str, Any], cfg, sim_config: Optional[D
     kind = policy_kind(arm.policy)
     want = {"experiment": cfg.name, "task": cfg.task, "pose_suite": cfg.pose_suite,
             "policy": arm.policy, "checkpoint": kind.checkpoint(arm, record["seed"]),
-            "execution": kind.execution_record(arm), "n_action_steps": arm.n_action_steps,
-            "ensemble_k": arm.ensemble_k, "episode_length_steps": steps,
+            **arm.execution_config.to_record(), "execution": kind.execution_record(arm),
+            "episode_length_steps": steps,
             "record_images": cfg.record_images, "record_every_k": cfg.record_every_k}
     if sim_config is not None:
         want["sim_config"] = sim_config

@@ -88,9 +88,6 @@ class ArmConfig:
             checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
         seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
             by default.
-
-    `execution`, `n_action_steps` and `ensemble_k` stay readable as attributes (the mode
-    string and the two numbers) for callers of the earlier flat fields.
     """
 
     name: str
@@ -130,19 +127,6 @@ class ArmConfig:
             except ValueError as exc:
                 raise ExperimentError(f"{where}: {exc}") from None
         self._check()
-
-    @property
-    def execution(self) -> str:
-        """The execution mode, "chunked" or "temporal_ensemble" (= execution_config.mode)."""
-        return self.execution_config.mode
-
-    @property
-    def n_action_steps(self) -> Optional[int]:
-        return self.execution_config.n_action_steps
-
-    @property
-    def ensemble_k(self) -> float:
-        return self.execution_config.ensemble_k
 
     def to_dict(self) -> Dict[str, Any]:
         """The arm as plain data under its YAML keys (KEYS), as experiment.json stores it."""

@@ -120,7 +120,7 @@ def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> Scri
 
 #: Every policy kind by name.
 POLICY_KINDS: Dict[str, PolicyKind] = {
-    "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution, _act_repolicy,
+    "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution_config.mode, _act_repolicy,
                       recorded_executions=EXECUTION_MODES),
     "scripted": PolicyKind("scripted", "scripted_policy", False, _scripted_params,
                            lambda arm: "scripted", _scripted_repolicy, recorded_executions=("scripted",)),
