@@ -3,6 +3,7 @@
     act-eval poses --task transfer_cube --count 50 --seed 1000 --out config/poses/NAME.yaml
     act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
     act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
+    act-eval run config/experiments/NAME.yaml --stop-when-decided [--alpha 0.05] [--round-poses 10]
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
@@ -125,6 +126,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run only grid cells j with j %% N == I (e.g. one of N machines)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a top-level experiment setting (repeatable)")
+    run.add_argument("--stop-when-decided", action="store_true",
+                     help="record the poses in rounds (every arm x seed each round, suite order) "
+                          "and stop as soon as the sequential paired test decides "
+                          "(docs/statistics.md)")
+    run.add_argument("--alpha", type=float, default=None,
+                     help="--stop-when-decided: level of the sequential test (default 0.05)")
+    run.add_argument("--round-poses", type=int, default=None, metavar="N",
+                     help="--stop-when-decided: poses per round (default 10; recorded, a "
+                          "resume must use the same)")
     run.set_defaults(handler=_cmd_run)
 
     report = sub.add_parser("report", help="score finished episodes and compare arms")

@@ -13,7 +13,7 @@ import dataclasses
 import functools
 import os
 import pathlib
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 import rclpy
 
@@ -22,7 +22,8 @@ from act_sim_node.core.provenance import code_revision
 
 from .core.bagfile import is_finished_episode, remove_staging, write_episode_bag
 from .core.episode_record import FORMAT, make_episode_record
-from .core.experiment import Episode, episode_grid, episode_relpath, experiment_hash, resolve_path
+from .core.experiment import (Episode, episode_grid, episode_relpath, experiment_hash, resolve_path,
+                              selected_pose_indices)
 from .core.experiment_record import check_experiment_record, write_experiment_record
 from .core.policy_kinds import policy_kind
 from .core.scoring import score_episode
@@ -54,16 +55,19 @@ class Shard:
 
 @dataclasses.dataclass(frozen=True)
 class Selection:
-    """Which cells of the grid to run: arms and training seeds (None = all), then a shard."""
+    """Which cells of the grid to run: arms, training seeds and poses (None = all), then a
+    shard. `poses` (pose indices) is how --stop-when-decided runs one round at a time."""
 
     arms: Optional[Tuple[str, ...]] = None
     seeds: Optional[Tuple[int, ...]] = None
     shard: Optional[Shard] = None
+    poses: Optional[Tuple[int, ...]] = None
 
     def cells(self, cfg, suite) -> List[Episode]:
         """The selected cells, in grid order (see core/experiment.py `episode_grid`)."""
         grid = [e for e in episode_grid(cfg, suite)
-                if (self.arms is None or e.arm in self.arms) and (self.seeds is None or e.seed in self.seeds)]
+                if (self.arms is None or e.arm in self.arms) and (self.seeds is None or e.seed in self.seeds)
+                and (self.poses is None or e.pose_index in self.poses)]
         if self.shard is not None:
             grid = [e for j, e in enumerate(grid) if j % self.shard.count == self.shard.index]
         return grid
@@ -258,4 +262,63 @@ def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), at
             context.shutdown()
         if lock is not None:
             lock.release()
+    return summary
+
+
+def run_in_rounds(cfg, suite, bags_root, selection: Selection, round_poses: int, alpha: float,
+                  run_cells: Callable[[Selection], dict], progress: bool = True) -> dict:
+    """`act-eval run --stop-when-decided`: the selected arms x seeds on `round_poses` poses
+    at a time, in suite order, until the sequential test (core/sequential.py) decides, can no
+    longer decide, or the suite is exhausted.
+
+    Before each round the test is recomputed from the bags (never from memory) with the
+    settings in bags/<experiment>/sequential.json (written on the first run, checked on a
+    resume), so an interrupted run resumes where it stopped and takes the same decision.
+    `run_cells(selection)` records one round's cells (run_experiment or run_workers) and
+    returns their summary. Returns {"grid", "skipped", "recorded", "bags", "sequential"
+    (the test's dict), "not_run" (selected cells the stop saved)} (+ "restarts").
+    """
+    from tqdm import tqdm
+
+    from .core import sequential
+    from .core.experiment_record import write_experiment_record
+    from .core.report import collect_episodes
+
+    if selection.shard is not None or selection.poses is not None:
+        raise ValueError("--stop-when-decided runs the whole grid in rounds; it cannot be "
+                         "combined with --shard")
+    if not cfg.compare:
+        raise ValueError("--stop-when-decided needs two compared arms (compare: [a, b])")
+    arms = selection.arms or tuple(a.name for a in cfg.arms)
+    if any(a not in arms for a in cfg.compare):
+        raise ValueError(f"--stop-when-decided compares {cfg.compare[0]} with {cfg.compare[1]}: "
+                         f"select both arms")
+    seeds = sorted(s for s in set(cfg.arm(cfg.compare[0]).seeds) & set(cfg.arm(cfg.compare[1]).seeds)
+                   if selection.seeds is None or s in selection.seeds)
+    order = selected_pose_indices(cfg, suite)
+    folder = pathlib.Path(bags_root) / cfg.name
+    record = sequential.make_record(cfg.compare, seeds, order, round_poses, alpha)
+    write_experiment_record(cfg, folder)
+    sequential.write_record(folder, record)
+    summary = {"grid": len(selection.cells(cfg, suite)), "recorded": 0, "bags": str(folder)}
+    test = sequential.test_from_episodes(collect_episodes(folder), record)
+    while test["status"] == "continue":
+        done = test["rounds_done"]
+        poses = tuple(order[done * round_poses:(done + 1) * round_poses])
+        if progress:
+            tqdm.write(f"{cfg.name}: round {done + 1} of {test['total_rounds']} (poses "
+                       f"{poses[0]}..{poses[-1]}), e-value so far {test['e_value']:.3g}, "
+                       f"stop at {test['threshold']:g}")
+        part = run_cells(dataclasses.replace(selection, poses=poses))
+        summary["recorded"] += part["recorded"]
+        if part.get("restarts"):
+            summary["restarts"] = summary.get("restarts", 0) + part["restarts"]
+        test = sequential.test_from_episodes(collect_episodes(folder), record)
+        if test["status"] == "continue" and test["rounds_done"] <= done:
+            raise RuntimeError(f"round {done + 1}: still incomplete after running it (next pose "
+                               f"{test['next_pose']} has no counted episode of every arm and "
+                               f"seed; see act-eval report {folder})")
+    used = len(dataclasses.replace(selection, poses=tuple(order[:test["poses_used"]])).cells(cfg, suite))
+    summary.update(skipped=used - summary["recorded"], not_run=summary["grid"] - used,
+                   sequential=test)
     return summary

@@ -18,7 +18,7 @@ from typing import Optional, Tuple
 from .core.experiment import load_experiment, load_experiment_suite, parse_overrides, resolve_path
 from .core.experiment_record import check_experiment_record
 from .episode import EpisodeFailed, IncompleteRecording  # noqa: F401  (the errors of a run)
-from .grid import Selection, Shard, run_experiment
+from .grid import Selection, Shard, run_experiment, run_in_rounds
 from .workers import run_workers
 
 
@@ -35,6 +35,8 @@ class RunRequest:
         workers: local worker processes (each its own ROS domain and nodes); 1 = this process.
         progress: show a progress bar.
         report: write results.json / .md / .png at the end.
+        stop_when_decided: record in rounds of `round_poses` poses and stop when the
+            sequential paired test at level `alpha` decides (grid.run_in_rounds).
     """
 
     config: pathlib.Path
@@ -45,6 +47,9 @@ class RunRequest:
     workers: int = 1
     progress: bool = True
     report: bool = True
+    stop_when_decided: bool = False
+    alpha: float = 0.05
+    round_poses: int = 10
 
     def __post_init__(self):
         if not isinstance(self.workers, int) or self.workers < 1:
@@ -62,7 +67,19 @@ class RunRequest:
                                        seeds=tuple(seeds) if seeds else None,
                                        shard=Shard.parse(shard) if shard is not None else None),
                    attach=bool(getattr(args, "attach", False)), workers=int(getattr(args, "workers", 1) or 1),
-                   progress=not getattr(args, "quiet", False), report=not getattr(args, "no_report", False))
+                   progress=not getattr(args, "quiet", False), report=not getattr(args, "no_report", False),
+                   **_sequential_args(args))
+
+
+def _sequential_args(args) -> dict:
+    """--stop-when-decided [--alpha A] [--round-poses N] as RunRequest fields."""
+    alpha, rounds = getattr(args, "alpha", None), getattr(args, "round_poses", None)
+    if not getattr(args, "stop_when_decided", False):
+        if alpha is not None or rounds is not None:
+            raise ValueError("--alpha and --round-poses belong to --stop-when-decided")
+        return {}
+    return {"stop_when_decided": True, **({"alpha": float(alpha)} if alpha is not None else {}),
+            **({"round_poses": int(rounds)} if rounds is not None else {})}
 
 
 def _interrupt(signum, frame):
@@ -80,9 +97,16 @@ def run(request: RunRequest) -> dict:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
     # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
     signal.signal(signal.SIGTERM, _interrupt)
-    if request.workers > 1:
-        return run_workers(cfg, suite, bags_root, sel, request.workers, progress=request.progress)
-    return run_experiment(cfg, suite, bags_root, sel, attach=request.attach, progress=request.progress)
+
+    def run_cells(selection: Selection) -> dict:
+        if request.workers > 1:
+            return run_workers(cfg, suite, bags_root, selection, request.workers, progress=request.progress)
+        return run_experiment(cfg, suite, bags_root, selection, attach=request.attach, progress=request.progress)
+
+    if request.stop_when_decided:
+        return run_in_rounds(cfg, suite, bags_root, sel, request.round_poses, request.alpha, run_cells,
+                             progress=request.progress)
+    return run_cells(sel)
 
 
 def write_run_report(folder: pathlib.Path) -> None:
@@ -103,6 +127,9 @@ def run_main(args) -> int:
     print(f"{pathlib.Path(summary['bags']).name}: recorded {summary['recorded']} episode(s), skipped "
           f"{summary['skipped']} already finished, of {summary['grid']} in {time.time() - started:.0f} s "
           f"-> {summary['bags']}")
+    if "sequential" in summary:
+        print(f"sequential test: {summary['sequential']['reason']}; {summary['not_run']} episode(s) "
+              f"of the grid not run")
     if request.report:
         write_run_report(pathlib.Path(summary["bags"]))
     return 0
