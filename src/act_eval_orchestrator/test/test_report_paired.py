@@ -101,3 +101,82 @@ def test_report_identical_arms_has_no_test_and_no_crash(tmp_path):
     assert p["a_only"] == p["b_only"] == 0 and p["pooled_mcnemar_p"] is None
     assert p["intervals"][1]["ci"] == [0.0, 0.0] and p["intervals"][2]["ci"] is None
     assert any("GEE: no discordant pair" in n for n in p["notes"])
+
+
+def test_report_arms_on_disjoint_poses_counts_everything_and_pairs_nothing(tmp_path):
+    """Arm A ran poses 0-5, arm B poses 6-11 (under every seed): no (seed, pose) pair. Every
+    episode is in its cell; the paired block says what it could not compute; the picture's
+    outcome matrix has both pose sets."""
+    folder = tmp_path / "ablation"
+    for seed in (0, 1):
+        for pose in range(6):
+            write_episode(folder, "with_encoder", seed, pose, SUCCESS if pose % 2 else FAIL)
+            write_episode(folder, "without_encoder", seed, pose + 6, SUCCESS)
+    write_yaml(folder / "experiment.yaml", {"name": "ablation",
+                                            "compare": ["with_encoder", "without_encoder"]})
+    assert main(["report", str(folder)]) == 0
+    cube = json.loads((folder / "results.json").read_text())["tasks"]["transfer_cube"]
+    assert cube["provenance"]["n_episodes"] == 24
+    assert cube["cell_intervals"]["without_encoder"]["1"]["success"]["n"] == 6
+    p = cube["paired"]
+    assert p["n_pairs"] == 0 and p["mean"] is None and p["pooled_mcnemar_p"] is None
+    assert p["cluster_bootstrap"]["ci"] is None and p["gee"]["estimate"] is None
+    md = (folder / "results.md").read_text()
+    assert "seed 0: poses run by one arm only, not paired: A [0, 1, 2, 3, 4, 5], B [6, 7, 8, 9, 10, 11]" in md
+    assert "cluster bootstrap needs >= 2 seeds with pairs (have 0)" in md
+    assert "GEE: no paired episodes" in md
+    assert ("t over seeds uses every episode of its cells: with poses run by one arm only it "
+            "compares different poses") in md
+    assert sorted(map(int, cube["pose_stages"]["without_encoder"]["0"])) == list(range(6, 12))
+    assert (folder / "results.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_report_every_episode_succeeds(tmp_path):
+    """All-success cells in both arms: intervals end at 100, no discordant pair anywhere, no
+    McNemar p and no GEE (stated), the t and bootstrap intervals are the point 0."""
+    every = {arm: {seed: [1] * 6 for seed in (0, 1, 2)} for arm in OUTCOMES}
+    folder = make(tmp_path / "ablation", every)
+    assert main(["report", str(folder)]) == 0
+    cube = json.loads((folder / "results.json").read_text())["tasks"]["transfer_cube"]
+    cell = cube["cell_intervals"]["with_encoder"]["1"]["success"]
+    assert cell["rate"] == 1.0 and cell["wilson"][1] == 1.0 and cell["clopper_pearson"][1] == 1.0
+    assert cell["wilson"][0] == pytest.approx(stats.wilson_interval(6, 6)[0])
+    p = cube["paired"]
+    assert all(t["mcnemar_p"] is None for t in p["per_seed"].values())
+    assert p["intervals"][0]["ci"] == [0.0, 0.0] and p["intervals"][1]["ci"] == [0.0, 0.0]
+    md = (folder / "results.md").read_text()
+    for seed in (0, 1, 2):
+        assert f"seed {seed}: no discordant pair; McNemar p not defined" in md
+    assert "GEE: no discordant pair" in md
+    assert set(cube["pose_stages"]["with_encoder"]["2"].values()) == {4}
+
+
+def test_report_recomputes_the_sequential_block_and_survives_a_bad_record(tmp_path, capsys):
+    from act_eval_orchestrator.core import sequential
+
+    folder = make(tmp_path / "ablation", OUTCOMES)
+    record = sequential.make_record(["with_encoder", "without_encoder"], [0, 1, 2], range(6),
+                                    round_poses=3, alpha=0.5)   # 1/alpha = 2: not futile after round 1
+    sequential.write_record(folder, record)
+    assert main(["report", str(folder)]) == 0
+    block = json.loads((folder / "results.json").read_text())["tasks"]["transfer_cube"]["sequential"]
+    # D per pose: (0 + 1 + 0)/3, (1 + 0 + 0)/3, 0, (1 - 1 + 0)/3, 0, 0 -> two rounds, undecided
+    assert block["status"] == "exhausted" and block["poses_used"] == 6 and not block["stopped_early"]
+    assert block["rounds"][0]["mean_difference"] == pytest.approx(2 / 9)
+    assert "Sequential evaluation (Transfer Cube): ran the whole suite" in (folder / "results.md").read_text()
+    # a seed the record names but one arm lacks: no complete pose, the block says it waits
+    del OUTCOMES_COPY["without_encoder"][2]
+    other = make(tmp_path / "missing", OUTCOMES_COPY)
+    sequential.write_record(other, record)
+    assert main(["report", str(other)]) == 0
+    block = json.loads((other / "results.json").read_text())["tasks"]["transfer_cube"]["sequential"]
+    assert block["status"] == "continue" and block["poses_used"] == 0 and block["next_pose"] == 0
+    assert "still running after 0 of 6 poses" in block["reason"]
+    (other / sequential.RECORD_FILE).write_text("{broken")
+    capsys.readouterr()
+    assert main(["report", str(other), "--force"]) == 0
+    assert "unreadable sequential record" in capsys.readouterr().err
+    assert json.loads((other / "results.json").read_text())["tasks"]["transfer_cube"]["sequential"] is None
+
+
+OUTCOMES_COPY = {arm: dict(by_seed) for arm, by_seed in OUTCOMES.items()}

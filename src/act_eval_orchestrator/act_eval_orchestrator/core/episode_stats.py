@@ -73,6 +73,9 @@ def paired_block(cells: Mapping[str, Mapping[int, Sequence[Dict[str, Any]]]],
         row["primary"] = row["method"] == PRIMARY
     if t_ci is None:
         block["notes"].append("t over seeds needs >= 2 seeds")
+    elif any(t["unpaired_a"] or t["unpaired_b"] for t in block["per_seed"].values()):
+        block["notes"].append("t over seeds uses every episode of its cells: with poses run by "
+                              "one arm only it compares different poses")
     block["primary"], block["primary_reason"] = PRIMARY, PRIMARY_REASON
     return block
 

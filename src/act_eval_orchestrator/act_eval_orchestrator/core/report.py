@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from . import episode_stats, stats
+from . import episode_stats, sequential, stats
 from .episode_record import (EPISODE_FILE, EpisodeRecordError, experiment_disagreements,
                              read_episode_record, regular_file_problem)
 from .experiment import (episode_grid, load_experiment_record,
@@ -209,7 +209,33 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
     return {"experiment": names[0], "task": tasks[0], "compare": chosen, "arms": arms,
             "difference": difference, "provenance": _provenance(folder, cells, grid, warn),
             # issue 12: per-cell intervals and the pose-paired comparison (docs/statistics.md)
-            **episode_stats.episode_statistics(cells, chosen, difference, confidence)}
+            **episode_stats.episode_statistics(cells, chosen, difference, confidence),
+            "sequential": _sequential_block(folder, episodes, warn),
+            # the stage each episode reached (max reward 0..4): results.png's outcome matrix
+            "pose_stages": {arm: {seed: {int(e["pose_index"]): int(e["score"]["max_reward"])
+                                         for e in sorted(eps, key=lambda e: e["pose_index"])}
+                                  for seed, eps in sorted(cells[arm].items())}
+                            for arm in sorted(cells)}}
+
+
+def _sequential_block(folder, episodes, warn) -> Optional[Dict[str, Any]]:
+    """The --stop-when-decided test recomputed from the bags with the settings of the
+    folder's sequential.json (core/sequential.py); None for a run without it."""
+    try:
+        record = sequential.read_record(folder)
+    except ValueError as exc:
+        warn(f"{exc}; no sequential block")
+        return None
+    if record is None:
+        return None
+    block = sequential.test_from_episodes(episodes, record)
+    later = sorted({int(e["pose_index"]) for e in episodes}
+                   - set(record["pose_order"][:block["poses_used"]]))
+    block["poses_recorded_after_stop"] = later
+    if later and block["status"] != "continue":
+        warn(f"{folder}: {len(later)} pose(s) recorded beyond the sequential test's stop "
+             f"(another run); the other statistics count them")
+    return block
 
 
 def _warn_incomplete(folder, cells, warn) -> None:
@@ -360,6 +386,9 @@ def render_markdown(results: Dict[str, Any]) -> str:
             lines.append(f"| {title} | {_pct(diff['mean'], True)} | {_pct(diff['sd'])} | "
                          f"{ci_text} | {diff['n_seeds']} | {per_seed_points(diff)} |")
     lines += episode_stats.paired_markdown(results["tasks"], TASK_TITLES, results["confidence"])
+    for task, r in results["tasks"].items():
+        if r.get("sequential"):
+            lines += sequential.sequential_markdown(TASK_TITLES.get(task, task), r["sequential"])
     lines += ["", "## Per seed (success %, then stages 1-4 reached %)", "",
               "| Task | Arm | Seed | Episodes | Success | Stage 1 | Stage 2 | Stage 3 | Stage 4 |",
               "|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
@@ -394,8 +423,11 @@ def incomplete_note(grid: Optional[Dict[str, Any]]) -> Optional[str]:
 
 
 def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
-    """results.png: one panel per task (+ aggregate): per-seed success marks (jittered) per
-    arm and the arm's mean with an SD error bar, like ACT's Fig. 1b."""
+    """results.png. Top row: one panel per task (+ aggregate): per-seed success marks
+    (jittered) per arm and the arm's mean with an SD error bar, like ACT's Fig. 1b. Then per
+    task: the per-pose outcome matrix (rows (arm, seed), columns poses, colour the stage
+    reached: max reward 0..4, white = not run) and every (arm, seed) success rate with its
+    Wilson interval."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -408,10 +440,15 @@ def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
         panels.append(("Aggregate", {a: (s["per_seed"], s["mean"], s["sd"])
                                      for a, s in results["aggregate"]["arms"].items()}))
     arms = sorted({a for _, by_arm in panels for a in by_arm})
+    detail = [(TASK_TITLES.get(t, t), r) for t, r in results["tasks"].items()
+              if r.get("pose_stages")]
     rng = np.random.default_rng(0)  # fixed jitter: the same results give the same picture
-    fig, axes = plt.subplots(1, len(panels), figsize=(1.2 + 2.4 * len(panels), 3.6),
-                             sharey=True, squeeze=False)
-    for ax, (title, by_arm) in zip(axes[0], panels, strict=False):
+    width = max(1.2 + 2.4 * len(panels), 10.0 if detail else 0.0)
+    fig = plt.figure(figsize=(width, 3.6 + 3.0 * len(detail)))
+    grid = fig.add_gridspec(1 + len(detail), 1, height_ratios=[3.6] + [3.0] * len(detail))
+    top = grid[0].subgridspec(1, len(panels))
+    axes = [fig.add_subplot(top[0, i]) for i in range(len(panels))]
+    for ax, (title, by_arm) in zip(axes, panels, strict=True):
         for x, arm in enumerate(arms):
             if arm not in by_arm:
                 continue
@@ -421,19 +458,75 @@ def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
                        s=18, alpha=0.7, color=f"C{x}", zorder=2)
             ax.errorbar(x + 0.28, 100 * mean, yerr=None if sd is None else 100 * sd, fmt="D",
                         color="black", capsize=4, markersize=5, zorder=3)
-        ax.set_title(title)
+        ax.set_title(f"{title}: dots seeds, diamond mean ± SD", fontsize=9)
         ax.set_xticks(range(len(arms)))
         ax.set_xticklabels(arms, rotation=20, ha="right", fontsize=8)
         ax.set_xlim(-0.6, len(arms) - 0.2)
         ax.set_ylim(-5, 105)
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("success rate (%)")
-    fig.suptitle("dots: training seeds; diamond: mean ± SD across seeds", fontsize=8, y=0.99)
+    axes[0].set_ylabel("success rate (%)")
+    for k, (title, r) in enumerate(detail, start=1):
+        row = grid[k].subgridspec(1, 2, width_ratios=[2.6, 1.0], wspace=0.55)
+        _plot_outcome_matrix(fig.add_subplot(row[0, 0]), title, r["pose_stages"], np)
+        _plot_wilson(fig.add_subplot(row[0, 1]), r.get("cell_intervals") or {}, arms,
+                     round(100 * results["confidence"]), np)
     fig.tight_layout()
     path = pathlib.Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _plot_outcome_matrix(ax, title, pose_stages, np) -> None:
+    """Rows (arm, seed), columns the poses any cell ran (sorted), colour = max reward."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    rows = [(arm, seed) for arm in pose_stages for seed in pose_stages[arm]]
+    poses = sorted({int(p) for arm in pose_stages for by_pose in pose_stages[arm].values()
+                    for p in by_pose})
+    column = {p: j for j, p in enumerate(poses)}
+    matrix = np.full((len(rows), len(poses)), np.nan)
+    for i, (arm, seed) in enumerate(rows):
+        for pose, stage in pose_stages[arm][seed].items():
+            matrix[i, column[int(pose)]] = stage
+    palette = ["#d7301f", "#fc8d59", "#fdcc8a", "#91bfdb", "#1a9850"]   # max reward 0..4
+    colours = ListedColormap(palette).with_extremes(bad="white")
+    ax.imshow(np.ma.masked_invalid(matrix), aspect="auto", interpolation="nearest",
+              cmap=colours, norm=BoundaryNorm(np.arange(-0.5, N_STAGES + 1), colours.N))
+    ax.set_yticks(range(len(rows)))
+    ax.set_yticklabels([f"{arm} s{seed}" for arm, seed in rows], fontsize=7)
+    step = max(1, len(poses) // 25)
+    ax.set_xticks(range(0, len(poses), step))
+    ax.set_xticklabels([str(poses[j]) for j in range(0, len(poses), step)], fontsize=7)
+    ax.set_xlabel("pose index", fontsize=8)
+    ax.set_title(f"{title}: stage reached per pose (max reward)", fontsize=9)
+    from matplotlib.patches import Patch
+
+    names = ["0 none"] + [f"stage {k}" for k in range(1, N_STAGES)] + [f"{N_STAGES} success"]
+    handles = [Patch(facecolor=c, label=n) for c, n in zip(palette, names, strict=True)]
+    handles.append(Patch(facecolor="white", edgecolor="grey", label="not run"))
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.16),
+              ncol=len(handles), fontsize=7, frameon=False, handlelength=1.2)
+
+
+def _plot_wilson(ax, cell_intervals, arms, confidence_pct, np) -> None:
+    """Every (arm, seed) success rate with its Wilson interval, grouped by arm."""
+    labels = []
+    for arm in arms:
+        for seed, cell in (cell_intervals.get(arm) or {}).items():
+            s = cell["success"]
+            y = len(labels)
+            low, high = 100 * s["wilson"][0], 100 * s["wilson"][1]
+            ax.errorbar(100 * s["rate"], y, xerr=[[100 * s["rate"] - low], [high - 100 * s["rate"]]],
+                        fmt="o", color=f"C{arms.index(arm)}", capsize=3, markersize=4)
+            labels.append(f"{arm} s{seed} ({s['successes']}/{s['n']})")
+    ax.set_yticks(range(len(labels)))
+    ax.set_yticklabels(labels, fontsize=7)
+    ax.set_ylim(len(labels) - 0.5, -0.5)   # first cell on top
+    ax.set_xlim(-2, 102)
+    ax.set_xlabel(f"success (%), Wilson {confidence_pct}%", fontsize=8)
+    ax.grid(axis="x", alpha=0.3)
+    ax.set_title("per seed", fontsize=9)
 
 
 def check_output_folder(results: Dict[str, Any], out_dir, force: bool = False) -> None:
