@@ -2,6 +2,7 @@
 """The sequential test of `act-eval run --stop-when-decided`, by simulation (issue 12.6).
 
     python scripts/bench_sequential.py [--runs 2000] [--seeds 3] [--round-poses 10] [--alpha 0.05]
+    python scripts/bench_sequential.py --bags bags/encoder_ablation_cpu [...]   # replay on real bags
 
 Model (the calibration's, scripts/bench_stats_calibration.py, with the poses drawn in suite
 order): logit of success of arm a, seed s, pose p
@@ -101,6 +102,28 @@ def fixed_t_reject(d, alpha):
     return (t > crit) & (n > 1)
 
 
+def replay_bags(dirs, round_poses, alpha):
+    """What --stop-when-decided would have decided on recorded experiments (read only): the
+    test in suite order on the bags, rounds of `round_poses`, the default bet settings."""
+    from act_eval_orchestrator.core.experiment import load_experiment_suite, selected_pose_indices
+    from act_eval_orchestrator.core.experiment_record import load_experiment_record
+    from act_eval_orchestrator.core.report import build_results, collect_episodes
+
+    for folder in dirs:
+        _, cfg = load_experiment_record(folder)
+        (task, summary), = build_results([folder], warn=lambda m: None)["tasks"].items()
+        a, b = summary["compare"]
+        seeds = sorted(set.intersection(*(set(map(int, summary["arms"][x]["per_seed"])) for x in (a, b))))
+        record = sq.make_record([a, b], seeds, selected_pose_indices(cfg, load_experiment_suite(cfg)),
+                                round_poses, alpha)
+        t = sq.test_from_episodes(collect_episodes(folder), record)
+        print(f"\n{folder} ({task}), {a} minus {b}, seeds {seeds}, rounds of {round_poses}, "
+              f"alpha {alpha}:\n  {t['reason']}")
+        print("  rounds (poses: e-value, max, mean D points): " + "; ".join(
+            f"{r['poses']}: {r['e_value']:.3g}, {r['e_max']:.3g}, {100 * r['mean_difference']:+.1f}"
+            for r in t["rounds"]))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=2000, help="simulated runs per scenario")
@@ -112,7 +135,12 @@ def main():
     parser.add_argument("--bet-cap", type=float, default=sq.BET_CAP, help="c (default: the run's)")
     parser.add_argument("--q0", type=float, default=sq.PRIOR_SECOND_MOMENT,
                         help="prior second moment q0 (default: the run's)")
+    parser.add_argument("--bags", nargs="+", default=None,
+                        help="replay the test on recorded experiment folders instead (read only)")
     args = parser.parse_args()
+    if args.bags:
+        replay_bags(args.bags, args.round_poses, args.alpha)
+        return
     rng = np.random.default_rng(args.rng)
     BET.update(cap=args.bet_cap, prior_second_moment=args.q0)
     started = time.time()
