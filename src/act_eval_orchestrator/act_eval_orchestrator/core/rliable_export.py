@@ -56,7 +56,7 @@ def _summary(scores, compare, reps, seed, thresholds, rliable, rly, metrics) -> 
     profiles, _ = rly.create_performance_profile(scores, np.asarray(thresholds, float), reps=1)
     out: Dict[str, Any] = {"arms": {}, "thresholds": [float(t) for t in thresholds],
                            "reps": reps, "seed": seed,
-                           "rliable_version": getattr(rliable, "__version__", None)}
+                           "rliable_version": getattr(rliable, "__version__", None) or _dist_version("rliable")}
     for arm in scores:
         out["arms"][arm] = {"iqm": float(point[arm][0]), "iqm_ci": [float(v) for v in ci[arm][:, 0]],
                             "mean": float(point[arm][1]),
@@ -70,3 +70,13 @@ def _summary(scores, compare, reps, seed, thresholds, rliable, rly, metrics) -> 
     out["probability_of_improvement"] = {"compare": [a, b], "estimate": float(p[key]),
                                          "ci": [float(v) for v in np.ravel(p_ci[key])]}
     return out
+
+
+def _dist_version(name: str):
+    """The installed distribution's version (rliable has no __version__); None if unknown."""
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
