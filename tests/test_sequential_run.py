@@ -103,3 +103,22 @@ def test_other_settings_on_resume_are_refused_in_one_line(experiment):
                    cwd=tmp)
     assert out.returncode == 2 and "belong to --stop-when-decided" in out.stderr
     assert len(recorded(tmp)) == n
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--shard", "0/2"], "cannot be combined with --shard"),
+    (["--arm", "a"], "select both arms"),
+    (["--round-poses", "0"], "--round-poses must be a positive integer"),
+])
+def test_impossible_sequential_runs_fail_in_one_line_before_recording(tmp_path, extra, needle):
+    exp = {"name": "seqbad", "task": "transfer_cube",
+           "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"), "pose_indices": [0, 1],
+           "episode_length_steps": 5, "sim_config": str(ROOT / "config/sim_cpu.yaml"),
+           "arms": [{"name": "a", "policy": "scripted", "seeds": [0]},
+                    {"name": "b", "policy": "scripted", "seeds": [0]}], "compare": ["a", "b"]}
+    (tmp_path / "exp.yaml").write_text(json.dumps(exp))
+    out = act_eval("run", str(tmp_path / "exp.yaml"), "--bags", str(tmp_path / "bags"),
+                   "--stop-when-decided", *extra, cwd=tmp_path)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and needle in lines[0], out.stderr
+    assert not list(tmp_path.glob("bags/seqbad/*/seed0/pose*/episode.json"))
