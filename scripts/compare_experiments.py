@@ -10,6 +10,10 @@ Compares, for every episode folder <arm>/seed<k>/pose<i> of either side:
   serialized CDR bytes (log times are wall-clock and are not compared); `/harness/episode`
   is compared as episode.json is;
 - results.json apart from its provenance block's code revision, when both sides have one.
+With --any-episode-ids the sim's episode counter may differ between the sides (a run with
+more workers or Ray actors numbers each sim's episodes from 1): in every message the counter
+(the header's frame id "episode_<n>", the first value of /reward and /sim_state) must equal
+its own bag's sim_episode_id and is then set to 0 on both sides before the bytes are compared.
 Prints one line per difference and `IDENTICAL (...)` or `DIFFERENT (...)`; exit 0 / 1 / 2 (bad input).
 """
 from __future__ import annotations
@@ -36,29 +40,49 @@ def _stable(record: dict) -> dict:
     return {k: v for k, v in record.items() if k not in VOLATILE_KEYS}
 
 
-def read_topics(folder: pathlib.Path) -> dict:
-    """{topic: [payload, ...]} in log order; /harness/episode parsed and made stable."""
+def _without_episode_id(store, raw: bytes, msgtype: str, episode: int) -> bytes:
+    """The CDR bytes with the sim's episode counter set to 0 (it must equal `episode`)."""
+    msg = store.deserialize_cdr(raw, msgtype)
+    header = getattr(msg, "header", None)
+    if header is not None:
+        if header.frame_id != f"episode_{episode}":
+            return b"frame id " + header.frame_id.encode() + b" is not of episode " + str(episode).encode()
+        header.frame_id = "episode_0"
+    elif msgtype in ("std_msgs/msg/Int32MultiArray", "std_msgs/msg/Float64MultiArray"):
+        if len(msg.data) == 0 or msg.data[0] != episode:
+            return b"first value is not episode " + str(episode).encode()
+        msg.data = msg.data.copy()   # deserialized arrays are read-only views
+        msg.data[0] = 0
+    return bytes(store.serialize_cdr(msg, msgtype))
+
+
+def read_topics(folder: pathlib.Path, any_episode_ids: bool = False) -> dict:
+    """{topic: [payload, ...]} in log order; /harness/episode parsed and made stable; with
+    `any_episode_ids` the episode counter in the other messages is set to 0 (see above)."""
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
+    episode = json.loads((folder / "episode.json").read_text()).get("sim_episode_id") if any_episode_ids else None
     topics = collections.defaultdict(list)
     with Reader(folder) as reader:
         for conn, _, raw in reader.messages():
             if conn.topic == HARNESS_TOPIC:
                 text = store.deserialize_cdr(raw, conn.msgtype).data
                 topics[conn.topic].append(_stable(json.loads(text)))
+            elif any_episode_ids:
+                topics[conn.topic].append(_without_episode_id(store, bytes(raw), conn.msgtype, int(episode)))
             else:
                 topics[conn.topic].append(bytes(raw))
     return topics
 
 
-def compare_episode(a: pathlib.Path, b: pathlib.Path) -> list:
+def compare_episode(a: pathlib.Path, b: pathlib.Path, any_episode_ids: bool = False) -> list:
     out = []
     ea, eb = (_stable(json.loads((f / "episode.json").read_text())) for f in (a, b))
     for key in sorted(set(ea) | set(eb)):
         if ea.get(key, "<absent>") != eb.get(key, "<absent>"):
             out.append(f"episode.json {key} differs")
-    ta, tb = read_topics(a), read_topics(b)
+    ta, tb = read_topics(a, any_episode_ids), read_topics(b, any_episode_ids)
     for topic in sorted(set(ta) | set(tb)):
         ma, mb = ta.get(topic, []), tb.get(topic, [])
         if len(ma) != len(mb):
@@ -88,6 +112,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("a", type=pathlib.Path)
     parser.add_argument("b", type=pathlib.Path)
+    parser.add_argument("--any-episode-ids", action="store_true",
+                        help="the sides may number the sim's episodes differently (other worker or "
+                             "actor counts); compare everything else")
     args = parser.parse_args(argv)
     for d in (args.a, args.b):
         if not d.is_dir():
@@ -96,7 +123,7 @@ def main(argv=None) -> int:
     fa, fb = episode_folders(args.a), episode_folders(args.b)
     problems = [f"{rel}: only in {args.a if rel in fa else args.b}" for rel in sorted(set(fa) ^ set(fb))]
     for rel in sorted(set(fa) & set(fb)):
-        problems += [f"{rel}: {p}" for p in compare_episode(fa[rel], fb[rel])]
+        problems += [f"{rel}: {p}" for p in compare_episode(fa[rel], fb[rel], args.any_episode_ids)]
     problems += compare_results(args.a, args.b)
     for line in problems:
         print(line)

@@ -3,6 +3,7 @@
     act-eval poses --task transfer_cube --count 50 --seed 1000 --out config/poses/NAME.yaml
     act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
     act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
+    act-eval run config/experiments/NAME.yaml --ray [auto|local|HOST:PORT] [--actors N]
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
@@ -125,6 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run only grid cells j with j %% N == I (e.g. one of N machines)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a top-level experiment setting (repeatable)")
+    run.add_argument("--ray", nargs="?", const="", default=None, metavar="auto|local|HOST:PORT",
+                     help="run the episodes on a Ray cluster, one sim/policy pair per actor "
+                          "(default address from config/ray.yaml: auto; docs/scaling.md)")
+    run.add_argument("--actors", type=int, default=None, help="--ray: number of actors (default 2)")
+    run.add_argument("--ray-set", action="append", default=[], metavar="KEY=VALUE",
+                     help="--ray: override a config/ray.yaml setting, e.g. num_gpus=1 (repeatable)")
     run.set_defaults(handler=_cmd_run)
 
     report = sub.add_parser("report", help="score finished episodes and compare arms")

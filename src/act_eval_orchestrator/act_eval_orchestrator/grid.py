@@ -178,6 +178,86 @@ def episode_record(cfg, suite, cell: Episode, steps: int, data: dict, sim_cfg, e
         sim_config=sim_cfg.to_dict())
 
 
+def sim_settings(cfg):
+    """(SimConfig the experiment's sim node runs with, control steps per episode)."""
+    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
+    return sim_cfg, int(cfg.episode_length_steps or sim_cfg.episode_steps)
+
+
+class CellRunner:
+    """Records cells one at a time through one set of nodes in a ROS domain of its own: what
+    a local run and each Ray actor (ray_workers.py) do per episode.
+
+    Without `attach`, claims a ROS domain, starts `act_sim_node sim` once and the policy
+    kind's node per (arm, seed) on demand; with `attach`, drives the nodes already running in
+    the current ROS_DOMAIN_ID. `record(cell)` retries a failed episode on fresh nodes (up to
+    MAX_EPISODE_ATTEMPTS) and returns its episode.json record and messages; writing the bag is
+    the caller's (write_episode_bag). `close()` stops the nodes and releases the domain.
+    """
+
+    def __init__(self, cfg, suite, steps: int, sim_cfg, logs: pathlib.Path, first_pose, attach: bool = False):
+        self.cfg, self.suite, self.steps, self.sim_cfg, self.attach = cfg, suite, steps, sim_cfg, attach
+        self.restarts = 0
+        env = dict(os.environ)
+        # Discovery stays on this host unless the user widened it on purpose (docs/interfaces.md).
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        self.lock: Optional[DomainLock] = None if attach else claim_ros_domain()
+        if self.lock is not None:
+            env["ROS_DOMAIN_ID"] = str(self.lock.domain)
+        # A context of its own: the runner can live in a process that also uses rclpy otherwise.
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
+        self.exp_hash, self.revision = experiment_hash(cfg), code_revision(mark_dirty=True)
+        self.nodes = NodeManager(cfg, steps, env, logs, first_pose,
+                                 hold=() if self.lock is None else (self.lock.fileno(),))
+        try:
+            self.recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k,
+                                            context=self.context, max_step=steps)
+            self.controller = Controller(self.recorder)
+        except BaseException:
+            self.close()
+            raise
+
+    def record(self, e: Episode, warn=print) -> Tuple[dict, list]:
+        """Run cell `e` (retrying on fresh nodes); returns (episode.json record, messages in
+        log-time order). Raises EpisodeFailed after MAX_EPISODE_ATTEMPTS; `warn(line)` tells
+        of each discarded attempt."""
+        pose = self.suite["poses"][e.pose_index]
+        nodes = self.nodes
+        for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
+            try:
+                if not self.attach:
+                    nodes.use(e.arm, e.seed)
+                first_step_s = FIRST_STEP_TIMEOUT_S if nodes.fresh else HANG_TIMEOUT_S
+                data = run_episode(self.controller, pose, self.steps, nodes.processes,
+                                   first_step_timeout_s=first_step_s, on_connected=nodes.remember_shm)
+                nodes.fresh = False
+                break
+            except EpisodeFailed as exc:
+                where = f"{e.arm} seed {e.seed} pose {e.pose_index}"
+                if attempt == MAX_EPISODE_ATTEMPTS or self.attach:
+                    raise EpisodeFailed(f"{where}: failed {attempt} time(s), giving up; last: "
+                                        f"{' '.join(str(exc).split())[:300]}") from None
+                warn(f"{where}: {' '.join(str(exc).split())[:200]}; discarded, restarting the "
+                     f"nodes and rerunning it (attempt {attempt + 1} of {MAX_EPISODE_ATTEMPTS})")
+                self.restarts += 1
+                if not isinstance(exc, IncompleteRecording):
+                    nodes.restart()
+                self.recorder.clear()
+        record = episode_record(self.cfg, self.suite, e, self.steps, data, self.sim_cfg, self.exp_hash,
+                                self.revision)
+        return record, sorted(data["messages"], key=lambda m: m[2])
+
+    def close(self) -> None:
+        self.nodes.stop()
+        if self.context.ok():
+            self.context.shutdown()
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+
 def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), attach: bool = False,
                    progress: bool = True, clean_staging: bool = True) -> dict:
     """Run every unfinished selected cell; returns {"grid", "skipped", "recorded", "bags"}
@@ -195,8 +275,7 @@ def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), at
     bags_root = pathlib.Path(bags_root)
     folder = bags_root / cfg.name
     check_experiment_record(cfg, folder)   # before anything else, also with nothing to do
-    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
-    steps = int(cfg.episode_length_steps or sim_cfg.episode_steps)
+    sim_cfg, steps = sim_settings(cfg)
     grid = selection.cells(cfg, suite)
     todo = unfinished(grid, bags_root, cfg)
     if clean_staging:
@@ -205,57 +284,19 @@ def run_experiment(cfg, suite, bags_root, selection: Selection = Selection(), at
     if not todo:
         return summary
     write_experiment_record(cfg, folder)
-    env = dict(os.environ)
-    # Discovery stays on this host unless the user widened it on purpose (docs/interfaces.md).
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    lock: Optional[DomainLock] = None if attach else claim_ros_domain()
-    if lock is not None:
-        env["ROS_DOMAIN_ID"] = str(lock.domain)
-    # A context of its own: the runner can live in a process that also uses rclpy otherwise.
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(env.get("ROS_DOMAIN_ID", 0)))
-    exp_hash, revision = experiment_hash(cfg), code_revision(mark_dirty=True)
-    nodes = NodeManager(cfg, steps, env, folder / "logs", suite["poses"][todo[0].pose_index],
-                        hold=() if lock is None else (lock.fileno(),))
+    runner = CellRunner(cfg, suite, steps, sim_cfg, folder / "logs", suite["poses"][todo[0].pose_index],
+                        attach=attach)
     try:
-        recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k, context=context,
-                                   max_step=steps)
-        controller = Controller(recorder)
         bar = tqdm(total=len(todo), desc=f"{cfg.name}", unit="ep", disable=not progress)
         for e in todo:
-            pose = suite["poses"][e.pose_index]
-            for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
-                try:
-                    if not attach:
-                        nodes.use(e.arm, e.seed)
-                    first_step_s = FIRST_STEP_TIMEOUT_S if nodes.fresh else HANG_TIMEOUT_S
-                    data = run_episode(controller, pose, steps, nodes.processes, first_step_timeout_s=first_step_s,
-                                       on_connected=nodes.remember_shm)
-                    nodes.fresh = False
-                    break
-                except EpisodeFailed as exc:
-                    where = f"{e.arm} seed {e.seed} pose {e.pose_index}"
-                    if attempt == MAX_EPISODE_ATTEMPTS or attach:
-                        raise EpisodeFailed(f"{where}: failed {attempt} time(s), giving up; last: "
-                                            f"{' '.join(str(exc).split())[:300]}") from None
-                    bar.write(f"{where}: {' '.join(str(exc).split())[:200]}; discarded, restarting the "
-                              f"nodes and rerunning it (attempt {attempt + 1} of {MAX_EPISODE_ATTEMPTS})")
-                    summary["restarts"] = summary.get("restarts", 0) + 1
-                    if not isinstance(exc, IncompleteRecording):
-                        nodes.restart()
-                    recorder.clear()
-            record = episode_record(cfg, suite, e, steps, data, sim_cfg, exp_hash, revision)
-            messages = sorted(data["messages"], key=lambda m: m[2])
+            record, messages = runner.record(e, warn=bar.write)
             write_episode_bag(episode_folder(bags_root, cfg, e), messages, record)
             summary["recorded"] += 1
             bar.update(1)
             bar.set_postfix(arm=e.arm, seed=e.seed, success=record["success"])
         bar.close()
     finally:
-        nodes.stop()
-        if context.ok():
-            context.shutdown()
-        if lock is not None:
-            lock.release()
+        runner.close()
+        if runner.restarts:
+            summary["restarts"] = runner.restarts
     return summary

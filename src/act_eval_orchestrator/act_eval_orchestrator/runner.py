@@ -19,6 +19,7 @@ from .core.experiment import load_experiment, load_experiment_suite, parse_overr
 from .core.experiment_record import check_experiment_record
 from .episode import EpisodeFailed, IncompleteRecording  # noqa: F401  (the errors of a run)
 from .grid import Selection, Shard, run_experiment
+from .ray_config import RayConfig, load_ray_config
 from .workers import run_workers
 
 
@@ -35,6 +36,7 @@ class RunRequest:
         workers: local worker processes (each its own ROS domain and nodes); 1 = this process.
         progress: show a progress bar.
         report: write results.json / .md / .png at the end.
+        ray: run on a Ray cluster with these settings (ray_workers.run_ray); None = locally.
     """
 
     config: pathlib.Path
@@ -45,12 +47,16 @@ class RunRequest:
     workers: int = 1
     progress: bool = True
     report: bool = True
+    ray: Optional[RayConfig] = None
 
     def __post_init__(self):
         if not isinstance(self.workers, int) or self.workers < 1:
             raise ValueError(f"--workers {self.workers!r}: expected a positive integer")
         if self.workers > 1 and self.attach:
             raise ValueError("--workers starts its own nodes; it cannot be combined with --attach")
+        if self.ray is not None and (self.workers > 1 or self.attach):
+            raise ValueError("--ray runs the episodes on Ray actors; it cannot be combined with "
+                             "--workers or --attach")
 
     @classmethod
     def from_args(cls, args) -> "RunRequest":
@@ -62,7 +68,17 @@ class RunRequest:
                                        seeds=tuple(seeds) if seeds else None,
                                        shard=Shard.parse(shard) if shard is not None else None),
                    attach=bool(getattr(args, "attach", False)), workers=int(getattr(args, "workers", 1) or 1),
-                   progress=not getattr(args, "quiet", False), report=not getattr(args, "no_report", False))
+                   progress=not getattr(args, "quiet", False), report=not getattr(args, "no_report", False),
+                   ray=_ray_config(args))
+
+
+def _ray_config(args) -> Optional[RayConfig]:
+    """--ray [ADDRESS] [--actors N] [--ray-set k=v] as a RayConfig (None without --ray)."""
+    if getattr(args, "ray", None) is None:
+        if getattr(args, "actors", None) is not None or getattr(args, "ray_set", None):
+            raise ValueError("--actors and --ray-set belong to --ray")
+        return None
+    return load_ray_config(overrides=args.ray_set, address=args.ray or None, actors=args.actors)
 
 
 def _interrupt(signum, frame):
@@ -80,6 +96,10 @@ def run(request: RunRequest) -> dict:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
     # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
     signal.signal(signal.SIGTERM, _interrupt)
+    if request.ray is not None:
+        from .ray_workers import run_ray   # lazily: imports ray
+
+        return run_ray(cfg, suite, bags_root, sel, request.ray, progress=request.progress)
     if request.workers > 1:
         return run_workers(cfg, suite, bags_root, sel, request.workers, progress=request.progress)
     return run_experiment(cfg, suite, bags_root, sel, attach=request.attach, progress=request.progress)

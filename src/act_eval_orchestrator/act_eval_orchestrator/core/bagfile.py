@@ -2,7 +2,8 @@
 
 Messages are stored as the serialized CDR bytes that crossed ROS, under their ROS type names,
 so `rosbags`, `mcap` + `mcap-ros2-support` and `ros2 bag` can all read them. A bag is written
-into `<parent>/.staging-<pid>/<name>` and renamed to `<parent>/<name>` only when complete, with `episode.json`
+into `<parent>/.staging-<host>-<pid>/<name>` (unique also on a bags folder shared by several
+hosts, see docs/scaling.md) and renamed to `<parent>/<name>` only when complete, with `episode.json`
 (the episode's metadata and result) beside the rosbag2 files and also inside the bag as the
 last message on `/harness/episode` (std_msgs/String).
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 import os
 import pathlib
 import shutil
+import socket
 from typing import Dict, Iterable, List, Tuple
 
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -32,7 +34,7 @@ def write_episode_bag(final_dir, messages: Iterable[RawMessage], episode: Dict) 
     if final_dir.exists():
         raise FileExistsError(f"{final_dir}: already recorded; not overwriting")
     final_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = final_dir.parent / f"{STAGING_PREFIX}{os.getpid()}"
+    staging = final_dir.parent / f"{STAGING_PREFIX}{socket.gethostname()}-{os.getpid()}"
     partial = staging / final_dir.name   # the .mcap is named after this folder: <name>.mcap
     if partial.exists():
         shutil.rmtree(partial)
