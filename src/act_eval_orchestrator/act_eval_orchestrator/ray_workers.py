@@ -35,7 +35,7 @@ import uuid
 from typing import Dict, List, Optional, Tuple
 
 import ray
-from ray.exceptions import GetTimeoutError, RayActorError, RayTaskError
+from ray.exceptions import ActorUnavailableError, GetTimeoutError, RayActorError, RayTaskError
 
 from .core.bagfile import STAGING_PREFIX, is_finished_episode, write_episode_bag
 from .core.experiment import Episode
@@ -52,6 +52,10 @@ CONNECT_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 2 * FIRST_STEP_TIMEOUT_S
 #: Heartbeat period of the driver's hang watch (seconds).
 HEARTBEAT_PERIOD_S = 1.0
+#: A busy actor whose heartbeat (answered by a thread of its own, whatever the episode does)
+#: stays unanswered this long is frozen or cut off: hung (seconds; twice the node hang
+#: timeout, as a loaded machine may delay one answer).
+ACTOR_SILENCE_S = 2 * HANG_TIMEOUT_S
 
 
 def episode_key(cfg, cell: Episode) -> Tuple[str, int, int, str]:
@@ -179,6 +183,9 @@ def connect(rc: RayConfig) -> None:
     """ray.init for `rc.address`; RuntimeError (one line naming the host) if that fails."""
     quiet = {"logging_level": logging.ERROR, "log_to_driver": False}
     if rc.address == "local":
+        # A busy machine can take longer than Ray's 30 s to start a raylet; no usage reports.
+        os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         ray.init(address="local", num_cpus=max(1, int(round(rc.actors * rc.num_cpus + 0.499))),
                  num_gpus=int(round(rc.actors * rc.num_gpus + 0.499)), include_dashboard=False,
                  object_store_memory=rc.local_object_store_mb * 2 ** 20, **quiet)
@@ -230,6 +237,15 @@ def _cause(exc) -> str:
         if re.match(r"^[A-Za-z_][\w.]*(Error|Exception)\b", ln):
             return ln[:400]
     return _one_line(exc)[:400]
+
+
+def _death_reason(exc: RayActorError) -> str:
+    """Why an actor call failed, in a few words (Ray's own explanation, its last line)."""
+    if isinstance(exc, ActorUnavailableError):
+        return "actor unreachable (its process was killed or its node is gone)"
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.startswith("\t")]
+    detail = next((ln for ln in reversed(lines) if not ln.startswith("The actor died unexpectedly")), "")
+    return f"actor died ({detail[:160] or 'no reason given'})"
 
 
 @dataclasses.dataclass
@@ -319,13 +335,16 @@ class RayRun:
     def _on_ready(self, slot: _Slot) -> None:
         try:
             info = ray.get(slot.ready_ref)
+        except ActorUnavailableError:   # restarting (or its node just went): ask again
+            slot.ready_ref = slot.actor.ready.remote()
+            return
         except RayActorError as exc:
-            if _is_creation_error(exc):
+            if getattr(exc, "actor_init_failed", False) or _is_creation_error(exc):
                 raise RuntimeError(f"actor {slot.index} on {_error_host(exc, slot.host)} could not start: "
                                    f"{_cause(exc)} (is the project installed there and env.sh sourced "
                                    f"before `ray start`? docs/scaling.md)") from None
             slot.state, slot.ready_ref = "dead", None   # restarts used up
-            self.bar.write(f"actor {slot.index} on {slot.host}: gone for good ({_cause(exc)[:200]})")
+            self.bar.write(f"actor {slot.index} on {slot.host}: gone for good, {_death_reason(exc)}")
             return
         slot.host, slot.state, slot.ready_ref = info["host"], "idle", None
         self.ever_ready = True
@@ -335,7 +354,7 @@ class RayRun:
         try:
             out = ray.get(slot.run_ref)
         except RayActorError as exc:   # the process died (kill -9, node removed, killed as hung)
-            self._lose(slot, f"actor died ({_cause(exc)[:160]})", kill=False)
+            self._lose(slot, _death_reason(exc), kill=False)
             return
         except RayTaskError as exc:   # an error raised by the episode itself: as in a local run
             raise self._fatal_host(slot, exc) from None
@@ -380,16 +399,17 @@ class RayRun:
             self._lose(slot, f"hung: no progress for {beat['idle_s']:.0f} s ({beat['phase']})", kill=True)
 
     def _watch(self) -> None:
-        """Heartbeats for busy actors; one that does not answer within its allowance is hung."""
+        """Heartbeats for busy actors: one whose heartbeat stays unanswered ACTOR_SILENCE_S
+        (frozen process) or reports no progress within its allowance (see `_on_beat`) is hung."""
         now = time.monotonic()
         for slot in self.slots:
             if slot.state != "busy":
                 continue
             if slot.beat_ref is None and now - slot.beat_sent >= HEARTBEAT_PERIOD_S:
                 slot.beat_ref, slot.beat_sent = slot.actor.progress.remote(), now
-            elif slot.beat_ref is not None and now - slot.last_answer > max(slot.allowed_s, HANG_TIMEOUT_S) \
-                    and now - slot.beat_sent > HANG_TIMEOUT_S:
-                self._lose(slot, f"hung: no heartbeat for {now - slot.last_answer:.0f} s", kill=True)
+            elif slot.beat_ref is not None and now - slot.beat_sent > ACTOR_SILENCE_S \
+                    and now - slot.last_answer > ACTOR_SILENCE_S:
+                self._lose(slot, f"hung: no heartbeat answered for {now - slot.last_answer:.0f} s", kill=True)
 
     def run(self) -> None:
         while self.keys:

@@ -1,0 +1,181 @@
+"""`act-eval run --ray` on a real multi-node Ray cluster on this machine.
+
+ray.cluster_utils.Cluster starts a head node without CPUs (so no actor lands beside the
+driver) and worker nodes of one CPU each: separate raylets and object stores, as separate
+hosts would have. The driver is the `act-eval run` CLI in a process of its own; each actor
+claims a ROS domain of its own and starts its own sim/policy pair. Checked against one local
+worker: the same episodes, rewards, /sim_state and frame hashes (compare_experiments
+--any-episode-ids: each sim numbers its episodes from 1), and `act-eval audit` passes.
+"""
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from ray.cluster_utils import Cluster
+
+from act_eval_orchestrator.core.bagfile import read_bag_messages
+from nodeproc import ROOT
+
+STEPS = 60
+POSES = [3, 4, 5, 6]
+#: Each node's object store, MiB (episodes of 60 steps without images are ~1 MiB).
+OBJECT_STORE_MB = 80
+
+
+def write_experiment(folder: pathlib.Path, name: str) -> pathlib.Path:
+    exp = {"name": name, "task": "transfer_cube", "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"),
+           "pose_indices": POSES, "episode_length_steps": STEPS,
+           "sim_config": str(ROOT / "config/sim_cpu.yaml"), "record_images": "none",
+           "arms": [{"name": "scripted", "policy": "scripted", "seeds": [0]}]}
+    path = folder / f"{name}.yaml"
+    path.write_text(json.dumps(exp))
+    return path
+
+
+def act_eval(*args, timeout=600):
+    return subprocess.run(["act-eval", *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+def contents(folder):
+    """{(seed, pose): (rewards, sim_state without its (episode, step) prefix, frame hashes)}."""
+    out = {}
+    for meta_path in sorted(folder.glob("scripted/seed*/pose*/episode.json")):
+        meta = json.loads(meta_path.read_text())
+        states = [m.data for t, _, _, m in read_bag_messages(meta_path.parent, topics=["/sim_state"])]
+        out[(meta["seed"], meta["pose_index"])] = (meta["rewards"], np.stack([s[2:] for s in states]),
+                                                   meta["frame_sha256"])
+    return out
+
+
+def assert_same_as_local(local, folder):
+    """Same cells, rewards, states and frame hashes as the local run; compare_experiments and
+    the audit agree; nothing partial or doubled is left."""
+    a, b = contents(local), contents(folder)
+    assert sorted(a) == sorted(b) == [(0, p) for p in POSES]
+    for key in a:
+        assert a[key][0] == b[key][0]
+        np.testing.assert_array_equal(a[key][1], b[key][1])
+        assert a[key][2] == b[key][2]
+    out = subprocess.run([sys.executable, str(ROOT / "scripts/compare_experiments.py"), "--any-episode-ids",
+                          str(local), str(folder)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "IDENTICAL (4 episodes" in out.stdout, out.stdout + out.stderr
+    audit = act_eval("audit", folder)
+    assert audit.returncode == 0 and "PASS" in audit.stdout, audit.stdout + audit.stderr
+    assert not list(folder.rglob(".staging-*"))
+    assert len(list(folder.glob("*/seed*/pose*"))) == len(POSES)
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory):
+    """The reference: one local worker."""
+    tmp = tmp_path_factory.mktemp("ray_local")
+    out = act_eval("run", write_experiment(tmp, "tiny_ray"), "--bags", tmp / "bags", "--quiet", "--no-report")
+    assert out.returncode == 0, out.stdout + out.stderr
+    return tmp / "bags" / "tiny_ray"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Head (0 CPUs, the driver's node) + two worker nodes of 1 CPU; always shut down."""
+    os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")   # a busy 2-core machine
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    store = OBJECT_STORE_MB * 2 ** 20
+    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
+                                                      "include_dashboard": False})
+    try:
+        for _ in range(2):
+            c.add_node(num_cpus=1, object_store_memory=store)
+        yield c
+    finally:
+        c.shutdown()
+
+
+def test_two_actors_equal_one_local_worker(tmp_path, local_run, cluster):
+    """Actors on two nodes, the driver committing what they return (no shared file system
+    assumed), give the bags of one local worker."""
+    out = act_eval("run", write_experiment(tmp_path, "tiny_ray"), "--bags", tmp_path / "bags", "--quiet",
+                   "--no-report", "--ray", cluster.address, "--actors", 2, "--ray-set", "commit=driver")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "recorded 4 episode(s)" in out.stdout
+    assert_same_as_local(local_run, tmp_path / "bags" / "tiny_ray")
+
+
+def _actor_raylets():
+    """{actor worker pid: its raylet's pid} for the EpisodeActor processes on this machine."""
+    found = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            cmd = pathlib.Path(f"/proc/{entry}/cmdline").read_bytes()
+            stat = pathlib.Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        if cmd.startswith(b"ray::EpisodeActor"):
+            found[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+    return found
+
+
+#: The suite runs the node-removal fault; ACT_RAY_ALL_FAULTS=1 adds kill -9 of an actor and a
+#: frozen (SIGSTOP) actor, ~1 min each (docs/scaling.md has their output).
+ALL_FAULTS = os.environ.get("ACT_RAY_ALL_FAULTS") == "1"
+OPTIONAL = pytest.mark.skipif(not ALL_FAULTS, reason="set ACT_RAY_ALL_FAULTS=1 for this fault")
+
+
+@pytest.mark.parametrize("fault", ["remove_node", pytest.param("kill9", marks=OPTIONAL),
+                                   pytest.param("hang", marks=OPTIONAL)])
+def test_fault_mid_run(tmp_path, local_run, cluster, fault):
+    """Once the first bag is in, a busy actor's node is removed (remove_node), the actor is
+    killed with SIGKILL (kill9) or frozen with SIGSTOP (hang: the driver finds it silent and
+    kills it): its episode is rescheduled, Ray restarts the actor (on the spare node when its
+    own is gone), and the run ends with exactly the local run's bags."""
+    spare = cluster.add_node(num_cpus=1, object_store_memory=OBJECT_STORE_MB * 2 ** 20)
+    folder = tmp_path / "bags" / "tiny_ray"
+    log = open(tmp_path / "driver.log", "w")
+    driver = subprocess.Popen(["act-eval", "run", str(write_experiment(tmp_path, "tiny_ray")), "--bags",
+                               str(tmp_path / "bags"), "--quiet", "--no-report", "--ray", cluster.address,
+                               "--actors", "2"], stdout=log, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 400
+        while not list(folder.glob("scripted/seed0/pose*/episode.json")):
+            assert driver.poll() is None and time.monotonic() < deadline, (tmp_path / "driver.log").read_text()
+            time.sleep(0.2)
+        actors = _actor_raylets()
+        assert len(actors) == 2, actors
+        if fault == "remove_node":
+            raylets = {node.all_processes["raylet"][0].process.pid: node for node in cluster.worker_nodes}
+            hosting = [raylets[r] for r in actors.values() if r in raylets]
+            victim = next((n for n in hosting if n is not spare), hosting[0])
+            cluster.remove_node(victim, allow_graceful=False)
+        else:
+            os.kill(min(actors), signal.SIGKILL if fault == "kill9" else signal.SIGSTOP)
+        driver.wait(timeout=400)
+    finally:
+        if driver.poll() is None:
+            driver.send_signal(signal.SIGINT)
+            driver.wait(timeout=60)
+        log.close()
+        if fault != "remove_node":   # back to two worker nodes for the next test
+            cluster.remove_node(spare)
+    text = (tmp_path / "driver.log").read_text()
+    assert driver.returncode == 0, text
+    assert "rescheduled" in text, text
+    if fault == "hang":
+        assert "hung" in text, text
+    assert_same_as_local(local_run, folder)
+
+
+def test_unreachable_address(tmp_path):
+    """Nothing listens there: one line naming the host and the cause, exit 2, nothing written."""
+    out = act_eval("run", write_experiment(tmp_path, "tiny_ray"), "--bags", tmp_path / "bags", "--quiet",
+                   "--ray", "127.0.0.1:1", timeout=120)
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "127.0.0.1" in lines[0] and "unreachable" in lines[0], out.stderr
+    assert not (tmp_path / "bags").exists()
