@@ -421,7 +421,11 @@ class RayRun:
                     if ref is not None:
                         refs[ref] = (slot, handler)
             if refs:
-                done, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0.5, fetch_local=False)
+                # Back as soon as one is ready (a finished episode is handed on at once), then
+                # whatever else is ready too.
+                done, rest = ray.wait(list(refs), num_returns=1, timeout=0.5, fetch_local=False)
+                if done and rest:
+                    done += ray.wait(rest, num_returns=len(rest), timeout=0, fetch_local=False)[0]
                 order = (self._on_ready, self._on_result, self._on_beat)   # results before heartbeats
                 for ref in sorted(done, key=lambda r: order.index(refs[r][1])):
                     slot, handler = refs[ref]
@@ -491,6 +495,8 @@ def run_ray(cfg, suite, bags_root, selection: Selection, rc: RayConfig, progress
         fit = check_resources(rc)
         write_experiment_record(cfg, folder)
         remove_stale_staging(todo, bags_root, cfg)
+        for stale in folder.glob(f"{STAGING_PREFIX}ray-probe-*"):   # of a driver killed with -9
+            stale.unlink(missing_ok=True)
         if rc.commit != "driver":   # actors that see this file share the driver's bags folder
             probe = folder / f"{STAGING_PREFIX}ray-probe-{uuid.uuid4().hex}"
             probe.write_text("act-eval run --ray: shared bags folder probe\n")

@@ -1,0 +1,92 @@
+#!/usr/bin/env python3
+"""Benchmark: episodes/min of `act-eval run` locally (--workers 1, 2) and on Ray (1, 2 actors).
+
+    source env.sh && python scripts/bench_ray.py [--poses 6] [--steps 400] [--repeats 1]
+
+Side by side in one run, on one machine: a Ray cluster of a head without CPUs (the driver's
+node) and two worker nodes of one CPU each (ray.cluster_utils.Cluster, as tests/test_ray.py)
+is started once (its start-up time is printed on its own), then each configuration runs the
+same scripted Transfer Cube experiment into a fresh bags folder, node start-up included (every
+run starts its own sim/policy pairs, as bench_workers.py). With --repeats R the four
+configurations are interleaved R times and the median is reported. The overhead of Ray is
+(local episodes/min - Ray episodes/min) / local at equal parallelism. The load average before
+and after is printed: on a shared machine the figures move with it.
+"""
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def experiment(tmp: pathlib.Path, name: str, poses: int, steps: int) -> pathlib.Path:
+    exp = {"name": name, "task": "transfer_cube", "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"),
+           "pose_indices": list(range(poses)), "episode_length_steps": steps,
+           "sim_config": str(ROOT / "config/sim_cpu.yaml"), "record_images": "every_k", "record_every_k": 20,
+           "arms": [{"name": "scripted", "policy": "scripted", "seeds": [0]}]}
+    path = tmp / f"{name}.yaml"
+    path.write_text(json.dumps(exp))
+    return path
+
+
+def timed_run(args) -> float:
+    started = time.perf_counter()
+    out = subprocess.run(["act-eval", "run", *map(str, args), "--quiet", "--no-report"], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"bench_ray: act-eval run {' '.join(map(str, args))} failed: {out.stderr.strip()[-500:]}")
+    return time.perf_counter() - started
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--poses", type=int, default=6)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--repeats", type=int, default=1)
+    args = parser.parse_args()
+    os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    from ray.cluster_utils import Cluster
+
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_ray_"))
+    print(f"{args.poses} Transfer Cube episodes of {args.steps} steps, scripted, images every 20th step; "
+          f"load average before: {' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} CPUs")
+    started = time.perf_counter()
+    store = 100 * 2 ** 20
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
+                                                            "include_dashboard": False})
+    try:
+        for _ in range(2):
+            cluster.add_node(num_cpus=1, object_store_memory=store)
+        print(f"  Ray cluster start-up (head + 2 worker nodes): {time.perf_counter() - started:.1f} s", flush=True)
+        configs = [("local --workers 1", ["--workers", 1]),
+                   ("ray --actors 1", ["--ray", cluster.address, "--actors", 1]),
+                   ("local --workers 2", ["--workers", 2]),
+                   ("ray --actors 2", ["--ray", cluster.address, "--actors", 2])]
+        walls = {label: [] for label, _ in configs}
+        for r in range(args.repeats):
+            for j, (label, extra) in enumerate(configs):
+                name = f"b{r}_{j}"
+                wall = timed_run([experiment(tmp, name, args.poses, args.steps), "--bags", tmp / "bags", *extra])
+                walls[label].append(wall)
+                print(f"  {label:18s} {wall:6.1f} s wall, {60 * args.poses / wall:5.1f} episodes/min "
+                      f"(repeat {r + 1}, node start-up included)", flush=True)
+    finally:
+        cluster.shutdown()
+    rate = {label: 60 * args.poses / statistics.median(w) for label, w in walls.items()}
+    print("median episodes/min: " + ", ".join(f"{k} {v:.1f}" for k, v in rate.items()))
+    for n in (1, 2):
+        local, ray = rate[f"local --workers {n}"], rate[f"ray --actors {n}"]
+        print(f"  overhead of Ray at parallelism {n}: {100 * (local - ray) / local:+.1f}% "
+              f"({ray:.1f} vs {local:.1f} episodes/min)")
+    print(f"load average after: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
