@@ -43,6 +43,25 @@ def timed_run(args) -> float:
     return time.perf_counter() - started
 
 
+def commit_cost(bag_dir: pathlib.Path, tmp: pathlib.Path, repeats: int = 3):
+    """(median seconds, MiB) the driver spends committing one such episode (write_episode_bag of
+    the messages and record an actor returns): the driver's serial work per episode."""
+    from rosbags.rosbag2 import Reader
+
+    from act_eval_orchestrator.core.bagfile import EPISODE_TOPIC, write_episode_bag
+
+    record = json.loads((bag_dir / "episode.json").read_text())
+    with Reader(bag_dir) as reader:
+        messages = [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages() if c.topic != EPISODE_TOPIC]
+    size = sum(len(m[3]) for m in messages) / 2 ** 20
+    walls = []
+    for i in range(repeats):
+        started = time.perf_counter()
+        write_episode_bag(tmp / "commit" / f"pose{i}", messages, record)
+        walls.append(time.perf_counter() - started)
+    return statistics.median(walls), size
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=6)
@@ -84,6 +103,8 @@ def main() -> int:
         local, ray = rate[f"local --workers {n}"], rate[f"ray --actors {n}"]
         print(f"  overhead of Ray at parallelism {n}: {100 * (local - ray) / local:+.1f}% "
               f"({ray:.1f} vs {local:.1f} episodes/min)")
+    seconds, mib = commit_cost(next((tmp / "bags").glob(f"b0_{len(configs) - 1}/scripted/seed0/pose*")), tmp)
+    print(f"driver commit of one episode ({mib:.2f} MiB of messages): {1000 * seconds:.0f} ms")
     print(f"load average after: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
     return 0
 

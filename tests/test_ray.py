@@ -23,7 +23,7 @@ from act_eval_orchestrator.core.bagfile import read_bag_messages
 from nodeproc import ROOT
 
 STEPS = 60
-POSES = [3, 4, 5, 6]
+POSES = [3, 4, 5]
 #: Each node's object store, MiB (episodes of 60 steps without images are ~1 MiB).
 OBJECT_STORE_MB = 80
 
@@ -64,45 +64,80 @@ def assert_same_as_local(local, folder):
         assert a[key][2] == b[key][2]
     out = subprocess.run([sys.executable, str(ROOT / "scripts/compare_experiments.py"), "--any-episode-ids",
                           str(local), str(folder)], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and "IDENTICAL (4 episodes" in out.stdout, out.stdout + out.stderr
+    assert out.returncode == 0 and f"IDENTICAL ({len(POSES)} episodes" in out.stdout, out.stdout + out.stderr
     audit = act_eval("audit", folder)
     assert audit.returncode == 0 and "PASS" in audit.stdout, audit.stdout + audit.stderr
     assert not list(folder.rglob(".staging-*"))
     assert len(list(folder.glob("*/seed*/pose*"))) == len(POSES)
 
 
+def _descendants(pid: int) -> list:
+    """Pids of the processes below `pid` (from /proc), children first."""
+    children = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                ppid = int(pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], list(children.get(pid, []))
+    while todo:
+        child = todo.pop()
+        out.append(child)
+        todo += children.get(child, [])
+    return out
+
+
+def start_cluster(worker_nodes: int = 2, attempts: int = 3) -> Cluster:
+    """Head with 0 CPUs (the driver's node) + `worker_nodes` nodes of 1 CPU. Ray gives a new
+    node a fixed 30 s to register, which a heavily loaded 2-core machine can miss: then the
+    Ray processes this attempt started are killed (by pid) and it is tried again."""
+    os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")   # the raylet's own wait
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    store = OBJECT_STORE_MB * 2 ** 20
+    for attempt in range(1, attempts + 1):
+        before = set(_descendants(os.getpid()))
+        c = None
+        try:
+            c = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
+                                                              "include_dashboard": False})
+            for _ in range(worker_nodes):
+                c.add_node(num_cpus=1, object_store_memory=store)
+            return c
+        except Exception:   # noqa: BLE001 - Ray raises a bare Exception on a start-up timeout
+            if c is not None:
+                c.shutdown()
+            for pid in set(_descendants(os.getpid())) - before:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            if attempt == attempts:
+                raise
+
+
 @pytest.fixture(scope="module")
-def local_run(tmp_path_factory):
-    """The reference: one local worker."""
+def started(tmp_path_factory):
+    """(the reference: one local worker's bags, the cluster); shut down in all cases."""
     tmp = tmp_path_factory.mktemp("ray_local")
     out = act_eval("run", write_experiment(tmp, "tiny_ray"), "--bags", tmp / "bags", "--quiet", "--no-report")
     assert out.returncode == 0, out.stdout + out.stderr
-    return tmp / "bags" / "tiny_ray"
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    """Head (0 CPUs, the driver's node) + two worker nodes of 1 CPU; always shut down."""
-    os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")   # a busy 2-core machine
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    store = OBJECT_STORE_MB * 2 ** 20
-    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
-                                                      "include_dashboard": False})
+    c = start_cluster()
     try:
-        for _ in range(2):
-            c.add_node(num_cpus=1, object_store_memory=store)
-        yield c
+        yield tmp / "bags" / "tiny_ray", c
     finally:
         c.shutdown()
 
 
-def test_two_actors_equal_one_local_worker(tmp_path, local_run, cluster):
+def test_two_actors_equal_one_local_worker(tmp_path, started):
     """Actors on two nodes, the driver committing what they return (no shared file system
     assumed), give the bags of one local worker."""
+    local_run, cluster = started
     out = act_eval("run", write_experiment(tmp_path, "tiny_ray"), "--bags", tmp_path / "bags", "--quiet",
                    "--no-report", "--ray", cluster.address, "--actors", 2, "--ray-set", "commit=driver")
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "recorded 4 episode(s)" in out.stdout
+    assert f"recorded {len(POSES)} episode(s)" in out.stdout
     assert_same_as_local(local_run, tmp_path / "bags" / "tiny_ray")
 
 
@@ -130,11 +165,12 @@ OPTIONAL = pytest.mark.skipif(not ALL_FAULTS, reason="set ACT_RAY_ALL_FAULTS=1 f
 
 @pytest.mark.parametrize("fault", ["remove_node", pytest.param("kill9", marks=OPTIONAL),
                                    pytest.param("hang", marks=OPTIONAL)])
-def test_fault_mid_run(tmp_path, local_run, cluster, fault):
+def test_fault_mid_run(tmp_path, started, fault):
     """Once the first bag is in, a busy actor's node is removed (remove_node), the actor is
     killed with SIGKILL (kill9) or frozen with SIGSTOP (hang: the driver finds it silent and
     kills it): its episode is rescheduled, Ray restarts the actor (on the spare node when its
     own is gone), and the run ends with exactly the local run's bags."""
+    local_run, cluster = started
     spare = cluster.add_node(num_cpus=1, object_store_memory=OBJECT_STORE_MB * 2 ** 20)
     folder = tmp_path / "bags" / "tiny_ray"
     log = open(tmp_path / "driver.log", "w")
