@@ -68,20 +68,14 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
-    os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    from ray.cluster_utils import Cluster
+    from act_eval_orchestrator.ray_cluster import start_cluster
 
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_ray_"))
     print(f"{args.poses} Transfer Cube episodes of {args.steps} steps, scripted, images every 20th step; "
           f"load average before: {' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} CPUs")
     started = time.perf_counter()
-    store = 100 * 2 ** 20
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
-                                                            "include_dashboard": False})
+    cluster = start_cluster(worker_nodes=2, object_store_mb=100)
     try:
-        for _ in range(2):
-            cluster.add_node(num_cpus=1, object_store_memory=store)
         print(f"  Ray cluster start-up (head + 2 worker nodes): {time.perf_counter() - started:.1f} s", flush=True)
         configs = [("local --workers 1", ["--workers", 1]),
                    ("ray --actors 1", ["--ray", cluster.address, "--actors", 1]),
