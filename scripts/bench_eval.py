@@ -19,7 +19,7 @@ p99 per step of: the sim (command check, physics, render, publish), the DDS hops
 callback entry in the other process: transport, executor wake-up, deserialization), the
 policy (reading messages, compute = preprocess + model + ensembling, model alone, publish),
 the recorder's callbacks, and the fixed costs per episode (connect, parameter set, reset,
-draining the recording, episode record + bag write, steps the sim's unused episode 0 ran).
+draining the recording, bag write, steps the sim's unused episode 0 ran).
 """
 import argparse
 import json

@@ -4,6 +4,7 @@
     act-eval run config/experiments/NAME.yaml [--bags DIR] [--set key=value ...] [--quiet]
     act-eval run config/experiments/NAME.yaml --attach --arm ARM --seed K
     act-eval run config/experiments/NAME.yaml --stop-when-decided [--alpha 0.05] [--round-poses 10]
+    act-eval run config/experiments/NAME.yaml --ray [auto|local|HOST:PORT] [--actors N]
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
@@ -135,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--round-poses", type=int, default=None, metavar="N",
                      help="--stop-when-decided: poses per round (default 10; recorded, a "
                           "resume must use the same)")
+    run.add_argument("--ray", nargs="?", const="", default=None, metavar="auto|local|HOST:PORT",
+                     help="run the episodes on a Ray cluster, one sim/policy pair per actor "
+                          "(default address from config/ray.yaml: auto; docs/scaling.md)")
+    run.add_argument("--actors", type=int, default=None, help="--ray: number of actors (default 2)")
+    run.add_argument("--ray-set", action="append", default=[], metavar="KEY=VALUE",
+                     help="--ray: override a config/ray.yaml setting, e.g. num_gpus=1 (repeatable)")
     run.set_defaults(handler=_cmd_run)
 
     report = sub.add_parser("report", help="score finished episodes and compare arms")

@@ -19,6 +19,7 @@ from .core.experiment import load_experiment, load_experiment_suite, parse_overr
 from .core.experiment_record import check_experiment_record
 from .episode import EpisodeFailed, IncompleteRecording  # noqa: F401  (the errors of a run)
 from .grid import Selection, Shard, run_experiment, run_in_rounds
+from .ray_config import RayConfig, load_ray_config
 from .workers import run_workers
 
 
@@ -37,6 +38,7 @@ class RunRequest:
         report: write results.json / .md / .png at the end.
         stop_when_decided: record in rounds of `round_poses` poses and stop when the
             sequential paired test at level `alpha` decides (grid.run_in_rounds).
+        ray: run on a Ray cluster with these settings (ray_workers.run_ray); None = locally.
     """
 
     config: pathlib.Path
@@ -50,12 +52,16 @@ class RunRequest:
     stop_when_decided: bool = False
     alpha: float = 0.05
     round_poses: int = 10
+    ray: Optional[RayConfig] = None
 
     def __post_init__(self):
         if not isinstance(self.workers, int) or self.workers < 1:
             raise ValueError(f"--workers {self.workers!r}: expected a positive integer")
         if self.workers > 1 and self.attach:
             raise ValueError("--workers starts its own nodes; it cannot be combined with --attach")
+        if self.ray is not None and (self.workers > 1 or self.attach):
+            raise ValueError("--ray runs the episodes on Ray actors; it cannot be combined with "
+                             "--workers or --attach")
 
     @classmethod
     def from_args(cls, args) -> "RunRequest":
@@ -68,7 +74,7 @@ class RunRequest:
                                        shard=Shard.parse(shard) if shard is not None else None),
                    attach=bool(getattr(args, "attach", False)), workers=int(getattr(args, "workers", 1) or 1),
                    progress=not getattr(args, "quiet", False), report=not getattr(args, "no_report", False),
-                   **_sequential_args(args))
+                   ray=_ray_config(args), **_sequential_args(args))
 
 
 def _sequential_args(args) -> dict:
@@ -80,6 +86,15 @@ def _sequential_args(args) -> dict:
         return {}
     return {"stop_when_decided": True, **({"alpha": float(alpha)} if alpha is not None else {}),
             **({"round_poses": int(rounds)} if rounds is not None else {})}
+
+
+def _ray_config(args) -> Optional[RayConfig]:
+    """--ray [ADDRESS] [--actors N] [--ray-set k=v] as a RayConfig (None without --ray)."""
+    if getattr(args, "ray", None) is None:
+        if getattr(args, "actors", None) is not None or getattr(args, "ray_set", None):
+            raise ValueError("--actors and --ray-set belong to --ray")
+        return None
+    return load_ray_config(overrides=args.ray_set, address=args.ray or None, actors=args.actors)
 
 
 def _interrupt(signum, frame):
@@ -99,6 +114,10 @@ def run(request: RunRequest) -> dict:
     signal.signal(signal.SIGTERM, _interrupt)
 
     def run_cells(selection: Selection) -> dict:
+        if request.ray is not None:
+            from .ray_workers import run_ray   # lazily: imports ray
+
+            return run_ray(cfg, suite, bags_root, selection, request.ray, progress=request.progress)
         if request.workers > 1:
             return run_workers(cfg, suite, bags_root, selection, request.workers, progress=request.progress)
         return run_experiment(cfg, suite, bags_root, selection, attach=request.attach, progress=request.progress)

@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Benchmark: episodes/min of `act-eval run` locally (--workers 1, 2) and on Ray (1, 2 actors).
+
+    source env.sh && python scripts/bench_ray.py [--poses 6] [--steps 400] [--repeats 1]
+
+Side by side in one run, on one machine: a Ray cluster of a head without CPUs (the driver's
+node) and two worker nodes of one CPU each (ray.cluster_utils.Cluster, as tests/test_ray.py)
+is started once (its start-up time is printed on its own), then each configuration runs the
+same scripted Transfer Cube experiment into a fresh bags folder, node start-up included (every
+run starts its own sim/policy pairs, as bench_workers.py). With --repeats R the four
+configurations are interleaved R times and the median is reported. The overhead of Ray is
+(local episodes/min - Ray episodes/min) / local at equal parallelism. The load average before
+and after is printed: on a shared machine the figures move with it.
+"""
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def experiment(tmp: pathlib.Path, name: str, poses: int, steps: int) -> pathlib.Path:
+    exp = {"name": name, "task": "transfer_cube", "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"),
+           "pose_indices": list(range(poses)), "episode_length_steps": steps,
+           "sim_config": str(ROOT / "config/sim_cpu.yaml"), "record_images": "every_k", "record_every_k": 20,
+           "arms": [{"name": "scripted", "policy": "scripted", "seeds": [0]}]}
+    path = tmp / f"{name}.yaml"
+    path.write_text(json.dumps(exp))
+    return path
+
+
+def timed_run(args) -> float:
+    started = time.perf_counter()
+    out = subprocess.run(["act-eval", "run", *map(str, args), "--quiet", "--no-report"], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"bench_ray: act-eval run {' '.join(map(str, args))} failed: {out.stderr.strip()[-500:]}")
+    return time.perf_counter() - started
+
+
+def commit_cost(bag_dir: pathlib.Path, tmp: pathlib.Path, repeats: int = 3):
+    """(median seconds, MiB) the driver spends committing one such episode (write_episode_bag of
+    the messages and record an actor returns): the driver's serial work per episode."""
+    from rosbags.rosbag2 import Reader
+
+    from act_eval_orchestrator.core.bagfile import EPISODE_TOPIC, write_episode_bag
+
+    record = json.loads((bag_dir / "episode.json").read_text())
+    with Reader(bag_dir) as reader:
+        messages = [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages() if c.topic != EPISODE_TOPIC]
+    size = sum(len(m[3]) for m in messages) / 2 ** 20
+    walls = []
+    for i in range(repeats):
+        started = time.perf_counter()
+        write_episode_bag(tmp / "commit" / f"pose{i}", messages, record)
+        walls.append(time.perf_counter() - started)
+    return statistics.median(walls), size
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--poses", type=int, default=6)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--repeats", type=int, default=1)
+    args = parser.parse_args()
+    from act_eval_orchestrator.ray_cluster import start_cluster
+
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_ray_"))
+    print(f"{args.poses} Transfer Cube episodes of {args.steps} steps, scripted, images every 20th step; "
+          f"load average before: {' '.join(f'{v:.1f}' for v in os.getloadavg())} on {os.cpu_count()} CPUs")
+    started = time.perf_counter()
+    cluster = start_cluster(worker_nodes=2, object_store_mb=100)
+    try:
+        print(f"  Ray cluster start-up (head + 2 worker nodes): {time.perf_counter() - started:.1f} s", flush=True)
+        configs = [("local --workers 1", ["--workers", 1]),
+                   ("ray --actors 1", ["--ray", cluster.address, "--actors", 1]),
+                   ("local --workers 2", ["--workers", 2]),
+                   ("ray --actors 2", ["--ray", cluster.address, "--actors", 2])]
+        walls = {label: [] for label, _ in configs}
+        for r in range(args.repeats):
+            for j, (label, extra) in enumerate(configs):
+                name = f"b{r}_{j}"
+                wall = timed_run([experiment(tmp, name, args.poses, args.steps), "--bags", tmp / "bags", *extra])
+                walls[label].append(wall)
+                print(f"  {label:18s} {wall:6.1f} s wall, {60 * args.poses / wall:5.1f} episodes/min "
+                      f"(repeat {r + 1}, node start-up included)", flush=True)
+    finally:
+        cluster.shutdown()
+    rate = {label: 60 * args.poses / statistics.median(w) for label, w in walls.items()}
+    print("median episodes/min: " + ", ".join(f"{k} {v:.1f}" for k, v in rate.items()))
+    for n in (1, 2):
+        local, ray = rate[f"local --workers {n}"], rate[f"ray --actors {n}"]
+        print(f"  overhead of Ray at parallelism {n}: {100 * (local - ray) / local:+.1f}% "
+              f"({ray:.1f} vs {local:.1f} episodes/min)")
+    seconds, mib = commit_cost(next((tmp / "bags").glob(f"b0_{len(configs) - 1}/scripted/seed0/pose*")), tmp)
+    print(f"driver commit of one episode ({mib:.2f} MiB of messages): {1000 * seconds:.0f} ms")
+    print(f"load average after: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
