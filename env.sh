@@ -13,6 +13,11 @@ export AMENT_PREFIX_PATH="$_ACT_ROOT/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PA
 # shellcheck disable=SC1091
 source "$_ACT_ROOT/install/setup.bash"
 export ACT_HARNESS_ROOT="$_ACT_ROOT"
+# LeRobot's own Python (the second venv, scripts/setup_lerobot_env.sh): the equivalence tests,
+# `act-sim export-lerobot` and scripts/train_lerobot.py run LeRobot through it.
+if [ -z "${ACT_LEROBOT_PYTHON:-}" ] && [ -x "$_ACT_ROOT/.venv-lerobot/bin/python" ]; then
+  export ACT_LEROBOT_PYTHON="$_ACT_ROOT/.venv-lerobot/bin/python"
+fi
 # The CLIs (act-sim, act-policy, act-eval) are installed where `ros2 run` looks for
 # executables (install/<pkg>/lib/<pkg>); put them on PATH too.
 for _act_lib in "$_ACT_ROOT"/install/act_*/lib/act_*; do

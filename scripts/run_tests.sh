@@ -4,6 +4,13 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export PYTHONHASHSEED=0
+# The LeRobot tests fail (not skip) when LeRobot's venv is missing, unless the set-up was told
+# to skip it (ACT_SKIP_LEROBOT=1).
+if [ "${ACT_SKIP_LEROBOT:-0}" = "1" ]; then
+  echo "[tests] ACT_SKIP_LEROBOT=1: the LeRobot equivalence/export tests will be skipped" >&2
+else
+  export ACT_REQUIRE_LEROBOT=1
+fi
 # The linter first (ruff.toml): a finding fails the run before the slow tests start.
 ruff check --quiet src tests scripts conftest.py
 paths=()

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Creates or reuses the project's venv, installs the pinned dependencies, builds the ROS 2
-# packages with colcon. Idempotent: a second run with unchanged pins only rebuilds (~5 s).
+# packages with colcon, and the second venv with LeRobot (scripts/setup_lerobot_env.sh).
+# Idempotent: a second run with unchanged pins only rebuilds (~5 s).
 # Usage: scripts/setup_env.sh        (called by `make demo` and `make test`)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -30,6 +31,12 @@ if [ "$(cat "$STAMP" 2>/dev/null || true)" != "$WANT" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
   "$VENV/bin/python" -m pip install -q -r requirements.txt -c constraints.txt
   echo "$WANT" > "$STAMP"
+fi
+# LeRobot in its own pinned Python 3.12 venv (.venv-lerobot; docs/lerobot.md): the
+# equivalence tests, export-lerobot and the LeRobot trainer need it. ACT_SKIP_LEROBOT=1 skips
+# it (its tests then skip too, and `make test` says so).
+if [ "${ACT_SKIP_LEROBOT:-0}" != "1" ]; then
+  "$ROOT/scripts/setup_lerobot_env.sh"
 fi
 
 # Build the ament_python packages exactly as on a ROS 2 install.

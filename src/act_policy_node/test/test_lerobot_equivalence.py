@@ -48,8 +48,11 @@ CASES = {
     "two_cameras": dict(use_vae=True, n_action_steps=3, cameras=["top", "left_wrist"], seed=4,
                         n_decoder_layers=2),
 }
+HAVE_LEROBOT = bool(LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file())
+# run_tests.sh (make test) sets ACT_REQUIRE_LEROBOT=1: there a missing LeRobot is a failure.
+REQUIRE_LEROBOT = os.environ.get("ACT_REQUIRE_LEROBOT") == "1"
 needs_lerobot = pytest.mark.skipif(
-    not (LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file()),
+    not HAVE_LEROBOT and not REQUIRE_LEROBOT,
     reason="ACT_LEROBOT_PYTHON does not name a Python with lerobot installed (the set-up's "
            "pinned LeRobot environment); the equivalence tests need LeRobot itself")
 
@@ -70,7 +73,10 @@ def _observations(folder: Path, cameras, seed):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """Run LeRobot once over every case: {name: (folder, qpos, images, actions, chunk0)}."""
-    if not (LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file()):
+    if not HAVE_LEROBOT:
+        if REQUIRE_LEROBOT:
+            pytest.fail(f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is not "
+                        "a Python (run scripts/setup_env.sh, which builds .venv-lerobot)")
         pytest.skip("ACT_LEROBOT_PYTHON not set")
     root = tmp_path_factory.mktemp("lerobot")
     cases, obs = [], {}
