@@ -3,6 +3,7 @@
     act-sim demos --task transfer_cube --episodes 50 --seed 0 --out data/transfer_cube
     act-sim inspect data/transfer_cube
     act-sim sample-poses --task insertion --count 3 --seed 0
+    act-sim export-lerobot data/transfer_cube --out data/transfer_cube_lerobot
 
 Errors (bad config, existing output, unknown task) print one line and exit with status 2.
 """
@@ -75,6 +76,17 @@ def _cmd_sample_poses(args) -> int:
     return 0
 
 
+def _cmd_export_lerobot(args) -> int:
+    from .core.lerobot_export import export_lerobot
+
+    summary = export_lerobot(args.dataset, args.out, python=args.lerobot_python,
+                             repo_id=args.repo_id, progress=not args.quiet)
+    print(f"exported {summary['episodes']} episodes, {summary['frames']} frames at "
+          f"{summary['fps']} fps, cameras {summary['cameras']} {summary['image_hw']}, with LeRobot "
+          f"{summary['lerobot_version']} -> {summary['out']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .core.tasks import planted_choice_tasks, task_names   # the registry; imports no mujoco
 
@@ -107,6 +119,14 @@ def build_parser() -> argparse.ArgumentParser:
     poses.add_argument("--count", type=int, default=1)
     poses.add_argument("--seed", type=int, required=True)
     poses.set_defaults(func=_cmd_sample_poses)
+    export = sub.add_parser("export-lerobot", help="write a demos folder as a LeRobotDataset "
+                            "(LeRobot's own writer, run in ACT_LEROBOT_PYTHON; docs/lerobot.md)")
+    export.add_argument("dataset", help="a folder made by `act-sim demos`")
+    export.add_argument("--out", required=True, help="new dataset folder (must not exist or be empty)")
+    export.add_argument("--repo-id", help="the dataset's repo_id (default act-harness/<task>)")
+    export.add_argument("--lerobot-python", help="LeRobot's Python (default $ACT_LEROBOT_PYTHON)")
+    export.add_argument("--quiet", action="store_true", help="no progress bar")
+    export.set_defaults(func=_cmd_export_lerobot)
     return parser
 
 
