@@ -3,7 +3,8 @@
     ros2 run act_policy_node policy --ros-args -p checkpoint:=runs/x/best \
         -p execution:=temporal_ensemble -p ensemble_k:=0.01 -p device:=cpu
 
-Parameters: checkpoint (path stem); execution (chunked | temporal_ensemble), n_action_steps
+Parameters: checkpoint (our path stem, or a LeRobot pretrained_model folder: docs/lerobot.md);
+execution (chunked | temporal_ensemble), n_action_steps
 (chunked; 0 = chunk size) and ensemble_k - the ExecutionConfig fields, declared with its
 defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
 (cpu | cuda); num_threads (CPU inference threads; 1 keeps results bit-identical to the
@@ -17,7 +18,7 @@ from act_sim_node.contract.spin import spin_node
 
 from .core.checkpoint import CheckpointError
 from .core.execution import ExecutionConfig
-from .core.inference import ActPolicy
+from .core.policy_loader import load_policy
 from .lockstep import LockstepController
 
 
@@ -31,10 +32,11 @@ class ActPolicyNode(LockstepController):
         device = self.declare_parameter("device", "cpu").value
         threads = int(self.declare_parameter("num_threads", 1).value)
         if not checkpoint:
-            raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem)")
+            raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
+                                  "or of a LeRobot pretrained_model folder)")
         torch.set_num_threads(max(1, threads))
         self.execution = execution
-        self.policy = ActPolicy(checkpoint, execution=execution, device=device)
+        self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
         self.add_camera_subscriptions(self.policy.camera_names)
         self.get_logger().info(
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "

@@ -17,6 +17,8 @@ case of a JSON spec it
 4. writes `actions.npy` (T, action_dim) float32 and `chunk0.npy` (chunk, action_dim) (the
    unnormalized chunk of the first observation) with np.save(allow_pickle=False).
 
+A case without `inputs_dir` only builds its checkpoint (steps 1-2).
+
 Usage: python lerobot_reference.py SPEC.json    (spec: {"cases": [{...}, ...]}, see the test)
 Prints one JSON line {"lerobot_version": ..., "torch_version": ..., "cases": [names]}.
 """
@@ -136,7 +138,8 @@ def main(argv):
     for case in spec["cases"]:
         folder = Path(case["checkpoint_dir"])
         build(case, folder)
-        run(folder, Path(case["inputs_dir"]), Path(case["out_dir"]))
+        if case.get("inputs_dir"):  # without: only build the checkpoint (the node tests)
+            run(folder, Path(case["inputs_dir"]), Path(case["out_dir"]))
         names.append(case["name"])
     import lerobot
     print(json.dumps({"lerobot_version": getattr(lerobot, "__version__", "?"),

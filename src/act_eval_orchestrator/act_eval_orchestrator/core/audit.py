@@ -173,7 +173,7 @@ class Auditor:
                 out.append("no checkpoint / checkpoint_sha256 recorded")
             else:
                 path = resolve_path(episode["checkpoint"], self.root)
-                if path.with_name(path.name + ".safetensors").is_file():
+                if _checkpoint_here(path):
                     actual = self.checkpoint_sha(path)
                     if actual != episode["checkpoint_sha256"]:
                         out.append(f"checkpoint {episode['checkpoint']} has sha256 {actual[:12]}, the "
@@ -211,7 +211,7 @@ class Auditor:
         kind = policy_kind(arm.policy)
         if kind.needs_checkpoint:
             path = resolve_path(arm.checkpoints[seed], self.root)
-            if not path.with_name(path.name + ".safetensors").is_file():
+            if not _checkpoint_here(path):
                 return None, f"cannot re-run the policy: checkpoint {arm.checkpoints[seed]} is not here"
             if self.checkpoint_sha(path) != episode["checkpoint_sha256"]:
                 return None, "cannot re-run the policy: the checkpoint file is not the recorded one"
@@ -318,3 +318,9 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
                "dirty": auditor.dirty,
                "by_kind": dict(collections.Counter(p.kind for p in problems))}
     return AuditReport(problems, summary)
+
+
+def _checkpoint_here(path: pathlib.Path) -> bool:
+    """Our `<stem>.safetensors`, or a LeRobot pretrained_model folder (docs/lerobot.md)."""
+    return (path / "model.safetensors").is_file() if path.is_dir() else \
+        path.with_name(path.name + ".safetensors").is_file()

@@ -376,8 +376,12 @@ def check_experiment_files(cfg: ExperimentConfig, root=None,
 
 
 def _missing_checkpoint_file(stem: str, root=None) -> Optional[str]:
-    """The first of '.safetensors' / '.json' that checkpoint `stem` lacks, else None."""
+    """The first of '.safetensors' / '.json' that checkpoint `stem` lacks, else None (a folder
+    is a LeRobot pretrained_model: the first of '/config.json', '/model.safetensors' it lacks)."""
     base = resolve_path(stem, root)
+    if base.is_dir():
+        return next((f"/{name}" for name in ("config.json", "model.safetensors")
+                     if not (base / name).is_file()), None)
     return next((suffix for suffix in (".safetensors", ".json")
                  if not base.with_name(base.name + suffix).is_file()), None)
 

@@ -66,10 +66,11 @@ class ActRePolicy:
     def __init__(self, checkpoint_path, execution, device: str = "cpu"):
         import torch
 
-        from act_policy_node.core.inference import ActPolicy
+        from act_policy_node.core.policy_loader import load_policy
 
         torch.set_num_threads(1)  # as the policy node (num_threads 1): bit-identical commands
-        self.policy = ActPolicy(checkpoint_path, execution=execution, device=device)
+        # ours or a LeRobot pretrained_model folder, as the node chooses (docs/lerobot.md)
+        self.policy = load_policy(checkpoint_path, execution=execution, device=device)
         self.cameras: Tuple[str, ...] = tuple(self.policy.camera_names)
 
     def reset(self, full_state: np.ndarray) -> None:

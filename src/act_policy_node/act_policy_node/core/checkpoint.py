@@ -79,7 +79,12 @@ def _sha256_of(*paths: Path) -> str:
 
 
 def checkpoint_sha256(path) -> str:
-    """The checkpoint's identity: sha256 over the bytes of <stem>.safetensors + <stem>.json."""
+    """The checkpoint's identity: sha256 over the bytes of <stem>.safetensors + <stem>.json.
+    A folder is a LeRobot pretrained_model: its identity as lerobot_checkpoint computes it."""
+    if Path(path).is_dir():
+        from .lerobot_checkpoint import lerobot_checkpoint_sha256  # (it imports this module)
+
+        return lerobot_checkpoint_sha256(path)
     return _sha256_of(*checkpoint_paths(path))
 
 

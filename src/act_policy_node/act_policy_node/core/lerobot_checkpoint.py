@@ -35,7 +35,8 @@ import torch
 from .config import PolicyConfig
 from .lerobot_stats import (ACTION_KEY, CONFIG, IMAGE_PREFIX, LEGACY_PREFIXES, ROBOT_DIM,
                             STATE_KEY, WEIGHTS, FeatureNorm, LeRobotCheckpointError,
-                            load_tensors, read_json, read_safetensors_header, read_statistics)
+                            load_tensors, read_json, read_safetensors_header, read_statistics,
+                            statistics_files)
 from .model import ACT
 
 _LIMITS = {"dim_model": 8192, "n_heads": 256, "dim_feedforward": 65536, "n_encoder_layers": 64,
@@ -240,6 +241,16 @@ def folder_sha256(folder: Path, files: Sequence[str]) -> str:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
+
+
+def lerobot_checkpoint_sha256(folder) -> str:
+    """The identity load_lerobot_checkpoint gives the folder (config, weights and statistics
+    files), computed without reading a tensor: what the harness records and the audit checks."""
+    folder = Path(folder)
+    if not is_lerobot_checkpoint(folder):
+        raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
+                                     f"({CONFIG} and {WEIGHTS} expected)")
+    return folder_sha256(folder, [CONFIG, WEIGHTS] + statistics_files(folder))
 
 
 def load_lerobot_checkpoint(folder, device: str = "cpu",

@@ -132,8 +132,9 @@ def _feature_norm(key, mode, stats, want_shape, eps, where) -> FeatureNorm:
     return FeatureNorm(key, mode, got[0], got[1], float(eps))
 
 
-def _processor_step(folder: Path, file: str, registry: str) -> tuple:
-    """(config, stats tensors, file name) of the one `registry` step of a pipeline JSON."""
+def processor_state_file(folder: Path, file: str, registry: str) -> tuple:
+    """(step config, statistics file path) of the one `registry` step of a pipeline JSON;
+    refuses other steps, a non-empty rename map and a missing statistics file."""
     pipe = read_json(folder / file)
     steps = pipe.get("steps")
     if not isinstance(steps, list):
@@ -152,7 +153,26 @@ def _processor_step(folder: Path, file: str, registry: str) -> tuple:
     state = folder / Path(found["state_file"]).name
     if not state.is_file():
         raise LeRobotCheckpointError(f"{file}: statistics file {state.name} is missing")
-    return found.get("config", {}), load_tensors(state), state.name
+    config = found.get("config", {})
+    return (config if isinstance(config, dict) else {}), state
+
+
+def _processor_step(folder: Path, file: str, registry: str) -> tuple:
+    """(config, stats tensors, file name) of the one `registry` step of a pipeline JSON."""
+    config, state = processor_state_file(folder, file, registry)
+    return config, load_tensors(state), state.name
+
+
+def statistics_files(folder: Path) -> list:
+    """The statistics files read_statistics reads (in its order; none for the pre-0.4 layout,
+    whose statistics live in model.safetensors), found from the pipeline JSONs alone."""
+    if not (folder / PREPROCESSOR).is_file():
+        return []
+    files = []
+    for pipe, registry in ((PREPROCESSOR, "normalizer_processor"),
+                           (POSTPROCESSOR, "unnormalizer_processor")):
+        files += [pipe, processor_state_file(folder, pipe, registry)[1].name]
+    return files
 
 
 def _norm_map(cfg: dict, where: str) -> dict:
