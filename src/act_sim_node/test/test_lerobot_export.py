@@ -22,7 +22,7 @@ HAVE_LEROBOT = bool(LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file())
 needs_lerobot = pytest.mark.skipif(
     not HAVE_LEROBOT and os.environ.get("ACT_REQUIRE_LEROBOT") != "1",
     reason="ACT_LEROBOT_PYTHON does not name LeRobot's Python (scripts/setup_lerobot_env.sh)")
-LENGTHS, H, W, CAMERAS = (6, 9), 12, 16, ("top", "left_wrist")
+LENGTHS, H, W, CAMERAS = (6, 9), 12, 16, ("top", "angle")  # cameras our scenes have
 
 
 def make_demos(folder: Path) -> list:

@@ -18,6 +18,7 @@ from typing import Optional, Sequence, Union
 
 from act_sim_node.core.constants import SCENE_CAMERAS
 
+from .checkpoint import checkpoint_paths
 from .execution import ExecutionConfig
 from .inference import DEFAULT_EXECUTION, ActPolicy
 from .lerobot_policy import LeRobotActPolicy
@@ -39,6 +40,8 @@ def load_policy(checkpoint, execution: ExecutionConfig = DEFAULT_EXECUTION, devi
     checkpoint that needs another camera is refused. Raises CheckpointError (one line).
     """
     if checkpoint_format(checkpoint) == LEROBOT:
+        if not (Path(checkpoint) / "config.json").is_file() and any(Path(checkpoint).glob("*.json")):
+            checkpoint_paths(checkpoint)  # a folder of ours: says "name a checkpoint in it, one of ..."
         return LeRobotActPolicy(checkpoint, execution=execution, device=device, cameras=cameras)
     return ActPolicy(checkpoint, execution=execution, device=device)
 
