@@ -1,0 +1,143 @@
+#!/usr/bin/env python3
+"""Train LeRobot's ACT with LeRobot's own trainer (`lerobot-train`, LeRobot 0.6.1 in
+ACT_LEROBOT_PYTHON) on a dataset made by `act-sim export-lerobot`, at the size of one of our
+policy presets (default config/policy/cpu.yaml). Resumable: rerun the same command and it
+continues from the run's last checkpoint (LeRobot's --resume); a finished run is left alone.
+
+    source env.sh
+    act-sim export-lerobot data/transfer_cube_50 --out data/transfer_cube_50_lerobot
+    python scripts/train_lerobot.py --dataset data/transfer_cube_50_lerobot \
+        --variant encoder --seed 0 --out runs/lerobot/cpu_encoder_s0
+    # -> runs/lerobot/cpu_encoder_s0/checkpoints/last/pretrained_model, which
+    #    `ros2 run act_policy_node policy -p checkpoint:=<that folder>` serves.
+
+Our preset's fields map onto LeRobot's ACTConfig / TrainPipelineConfig as MAPPED below; the
+ones LeRobot cannot match are listed in UNMATCHED (printed at start; docs/lerobot.md).
+`--set field=value` overrides preset fields (as `act-policy train --set`), e.g. for a smoke run.
+Exit 2 with one line for a bad dataset, preset or output folder.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ("act_policy_node", "act_sim_node"):
+    sys.path.insert(0, str(ROOT / "src" / pkg))
+
+#: our PolicyConfig field -> LeRobot `lerobot-train` flag (same meaning, same value).
+MAPPED = {
+    "chunk_size_steps": "policy.chunk_size", "hidden_dim": "policy.dim_model",
+    "n_heads": "policy.n_heads", "ff_dim": "policy.dim_feedforward",
+    "enc_layers": "policy.n_encoder_layers", "dec_layers": "policy.n_decoder_layers",
+    "vae_enc_layers": "policy.n_vae_encoder_layers", "latent_dim": "policy.latent_dim",
+    "dropout": "policy.dropout", "beta": "policy.kl_weight", "backbone": "policy.vision_backbone",
+    "lr": "policy.optimizer_lr", "lr_backbone": "policy.optimizer_lr_backbone",
+    "weight_decay": "policy.optimizer_weight_decay", "batch_size": "batch_size",
+    "steps": "steps", "checkpoint_every_steps": "save_freq", "num_workers": "num_workers",
+}
+#: our fields LeRobot's ACT / trainer has no equivalent for (what LeRobot does instead).
+UNMATCHED = {
+    "backbone_norm": "LeRobot always uses FrozenBatchNorm2d; from scratch it stays at its "
+                     "initial statistics (ours: trainable BatchNorm when from scratch)",
+    "l1_normalization": "LeRobot averages the L1 over non-padded entries (ours 'original')",
+    "free_bits_nats": "no free bits in LeRobot (ours 0: no difference at this preset)",
+    "bf16_autocast": "LeRobot's use_amp is off (fp32 training; ours bf16 autocast on this CPU)",
+    "channels_last": "not a LeRobot option (a speed setting only)",
+    "split/train_fraction/split_seed": "LeRobot trains on every episode, no validation split",
+    "val_every_steps/val_starts_per_episode": "no validation loss, so no best-validation "
+                                              "checkpoint: evaluate `last` (ours: `best`)",
+    "deterministic": "LeRobot seeds torch/numpy/random (seed) but has no deterministic mode on CPU",
+    "image normalization": "LeRobot: the dataset's per-channel mean/std (ours: ImageNet's)",
+    "sampling": "LeRobot draws frames uniformly with the chunk padded past the episode end "
+                "(ours: the original's random start per episode)",
+}
+
+
+def lerobot_args(cfg, variant: str, dataset: Path, out: Path, seed: int) -> list:
+    """`lerobot-train` arguments for PolicyConfig `cfg`."""
+    args = [f"--dataset.repo_id=act-harness/{dataset.name}", f"--dataset.root={dataset}",
+            "--policy.type=act", f"--policy.use_vae={str(variant == 'encoder').lower()}",
+            f"--policy.n_action_steps={cfg.chunk_size_steps}",
+            f"--policy.pretrained_backbone_weights={cfg.backbone_weights or 'null'}",
+            f"--policy.device={os.environ.get('LEROBOT_DEVICE', 'cpu')}", "--policy.push_to_hub=false",
+            f"--seed={seed}", f"--log_freq={cfg.val_every_steps}", "--wandb.enable=false",
+            f"--output_dir={out}"]
+    for ours, theirs in MAPPED.items():
+        args.append(f"--{theirs}={getattr(cfg, ours)}")
+    return args
+
+
+def check_dataset(dataset: Path, cfg) -> None:
+    info_path = dataset / "meta" / "info.json"
+    if not info_path.is_file():
+        raise ValueError(f"{dataset}: no meta/info.json (not a LeRobot dataset; make one with "
+                         "`act-sim export-lerobot`)")
+    features = json.loads(info_path.read_text()).get("features", {})
+    cams = sorted(k.removeprefix("observation.images.") for k in features
+                  if k.startswith("observation.images."))
+    if cams != sorted(cfg.camera_names):
+        raise ValueError(f"{dataset}: cameras {cams}, the preset trains on {sorted(cfg.camera_names)}")
+    for cam in cams:
+        h, w = features[f"observation.images.{cam}"]["shape"][:2]
+        if (h, w) != (cfg.image_height_px, cfg.image_width_px):
+            raise ValueError(f"{dataset}: {cam} images are {h}x{w}, the preset trains on "
+                             f"{cfg.image_height_px}x{cfg.image_width_px} (LeRobot does not resize)")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", required=True, help="a LeRobotDataset folder (act-sim export-lerobot)")
+    parser.add_argument("--out", required=True, help="the run folder (LeRobot's output_dir)")
+    parser.add_argument("--config", default=str(ROOT / "config/policy/cpu.yaml"))
+    parser.add_argument("--variant", choices=("encoder", "no_encoder"), default="encoder")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
+    parser.add_argument("--lerobot-python", default=os.environ.get("ACT_LEROBOT_PYTHON", ""))
+    args = parser.parse_args(argv)
+    from act_policy_node.core.config import load_config
+
+    try:
+        cfg = load_config(args.config, args.set)
+        dataset, out = Path(args.dataset).resolve(), Path(args.out).resolve()
+        check_dataset(dataset, cfg)
+        if not args.lerobot_python or not Path(args.lerobot_python).is_file():
+            raise ValueError(f"needs LeRobot's Python: ACT_LEROBOT_PYTHON={args.lerobot_python!r} "
+                             "(run scripts/setup_env.sh, then `source env.sh`)")
+    except (ValueError, OSError) as exc:
+        print(f"train_lerobot: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    last = out / "checkpoints" / "last" / "pretrained_model"
+    step_file = out / "checkpoints" / "last" / "training_state" / "training_step.json"
+    if step_file.is_file() and json.loads(step_file.read_text()).get("step", 0) >= cfg.steps:
+        print(f"train_lerobot: {out} has finished {cfg.steps} steps; checkpoint {last}")
+        return 0
+    if last.is_dir():
+        cmd = ["--resume=true", f"--config_path={last / 'train_config.json'}", f"--steps={cfg.steps}"]
+        print(f"train_lerobot: resuming {out} from {last}")
+    elif out.exists():
+        print(f"train_lerobot: error: {out} exists but holds no LeRobot checkpoint to resume",
+              file=sys.stderr)
+        return 2
+    else:
+        cmd = lerobot_args(cfg, args.variant, dataset, out, args.seed)
+        print("train_lerobot: settings LeRobot cannot match (docs/lerobot.md):")
+        for field, why in UNMATCHED.items():
+            print(f"  {field}: {why}")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "AMENT_PREFIX_PATH")}
+    env.setdefault("HF_HUB_OFFLINE", "1")
+    full = [args.lerobot_python, "-m", "lerobot.scripts.lerobot_train", *cmd]
+    print("train_lerobot: " + " ".join(full), flush=True)
+    rc = subprocess.call(full, env=env)
+    if rc == 0:
+        print(f"train_lerobot: done; checkpoint {last}")
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""scripts/train_lerobot.py, a smoke run: two tiny demos exported with `act-sim export-lerobot`,
+LeRobot's own trainer (`lerobot-train`, in ACT_LEROBOT_PYTHON) for 2 steps at a tiny size, then
+rerun with 3 steps (resumes from `checkpoints/last`), then its checkpoint is served by our
+loader and starts the real policy node (`ros2 run act_policy_node policy`)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from act_policy_node.core.policy_loader import load_policy
+from nodeproc import ROOT
+
+sys.path.insert(0, str(ROOT / "src/act_sim_node/test"))
+from test_lerobot_export import HAVE_LEROBOT, LEROBOT_PYTHON, make_demos  # noqa: E402
+
+pytestmark = pytest.mark.skipif(
+    not HAVE_LEROBOT and os.environ.get("ACT_REQUIRE_LEROBOT") != "1",
+    reason="ACT_LEROBOT_PYTHON does not name LeRobot's Python (scripts/setup_lerobot_env.sh)")
+TINY = ["image_height_px=12", "image_width_px=16", "camera_names=[top,angle]", "hidden_dim=32",
+        "n_heads=2", "ff_dim=64", "enc_layers=1", "dec_layers=1", "vae_enc_layers=1", "latent_dim=4",
+        "chunk_size_steps=4", "batch_size=2", "checkpoint_every_steps=1", "val_every_steps=1",
+        "num_workers=0"]
+
+
+def train(tmp_path, steps):
+    cmd = [sys.executable, str(ROOT / "scripts/train_lerobot.py"), "--dataset", str(tmp_path / "lr"),
+           "--out", str(tmp_path / "run"), "--variant", "no_encoder", "--seed", "0",
+           *[a for s in TINY + [f"steps={steps}"] for a in ("--set", s)]]
+    env = dict(os.environ, HF_HOME=str(tmp_path / "hf"))
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
+
+
+def test_lerobot_trainer_makes_a_checkpoint_our_node_serves(tmp_path):
+    assert HAVE_LEROBOT, f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is missing"
+    make_demos(tmp_path / "demos")
+    out = subprocess.run([sys.executable, "-m", "act_sim_node.cli", "export-lerobot", str(tmp_path / "demos"),
+                          "--out", str(tmp_path / "lr"), "--quiet"], capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    first = train(tmp_path, 2)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-3000:]
+    assert "settings LeRobot cannot match" in first.stdout and "backbone_norm" in first.stdout
+    second = train(tmp_path, 3)
+    assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-3000:]
+    assert "resuming" in second.stdout
+    state = tmp_path / "run/checkpoints/last/training_state/training_step.json"
+    assert json.loads(state.read_text())["step"] == 3
+    ckpt = tmp_path / "run/checkpoints/last/pretrained_model"
+    policy = load_policy(ckpt)
+    assert sorted(policy.camera_names) == ["angle", "top"]
+    assert policy.config.variant == "no_encoder" and policy.config.hidden_dim == 32
+    node = subprocess.Popen([sys.executable, str(ROOT / "scripts/bin/ros2"), "run", "act_policy_node", "policy",
+                             "--ros-args", "-p", f"checkpoint:={ckpt}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline, log = time.time() + 300, ""
+        while time.time() < deadline and "serving" not in log and node.poll() is None:
+            log += node.stdout.readline()
+        assert "serving" in log and policy.sha256[:12] in log, log
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        node.wait(timeout=30)
