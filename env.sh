@@ -15,8 +15,9 @@ source "$_ACT_ROOT/install/setup.bash"
 export ACT_HARNESS_ROOT="$_ACT_ROOT"
 # LeRobot's own Python (the second venv, scripts/setup_lerobot_env.sh): the equivalence tests,
 # `act-sim export-lerobot` and scripts/train_lerobot.py run LeRobot through it.
-if [ -z "${ACT_LEROBOT_PYTHON:-}" ] && [ -x "$_ACT_ROOT/.venv-lerobot/bin/python" ]; then
-  export ACT_LEROBOT_PYTHON="$_ACT_ROOT/.venv-lerobot/bin/python"
+# LEROBOT_VENV (as for the set-up) puts it elsewhere, e.g. one kept across fresh clones in CI.
+if [ -z "${ACT_LEROBOT_PYTHON:-}" ] && [ -x "${LEROBOT_VENV:-$_ACT_ROOT/.venv-lerobot}/bin/python" ]; then
+  export ACT_LEROBOT_PYTHON="${LEROBOT_VENV:-$_ACT_ROOT/.venv-lerobot}/bin/python"
 fi
 # The CLIs (act-sim, act-policy, act-eval) are installed where `ros2 run` looks for
 # executables (install/<pkg>/lib/<pkg>); put them on PATH too.
