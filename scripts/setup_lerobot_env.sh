@@ -3,10 +3,9 @@
 # the LeRobot equivalence tests, `act-sim export-lerobot` and scripts/train_lerobot.py; the
 # harness itself never imports LeRobot (why two environments: docs/lerobot.md).
 # Idempotent: reinstalls only when requirements-lerobot.txt or constraints-lerobot.txt change
-# (stamp = their sha256 and the CUDA choice, as for .venv). CPU only unless LEROBOT_CUDA=1.
+# (stamp = their sha256, as for .venv). First run: ~15 min and ~5.4 GB (torch's CUDA wheels).
 # Usage: scripts/setup_lerobot_env.sh      (called by scripts/setup_env.sh)
 #   LEROBOT_VENV=DIR     install somewhere else (default: .venv-lerobot in the repository)
-#   LEROBOT_CUDA=1       also install torch's CUDA libraries (~3.4 GB more)
 #   LEROBOT_PYTHON=EXE   the Python 3.12 to build it from (default: python3.12 on PATH, then
 #                        pyenv's newest 3.12)
 set -euo pipefail
@@ -35,14 +34,8 @@ find_python() {
   return 1
 }
 
-# CPU only by default: PyPI's torch 2.11 is the CUDA build and pulls ~3.4 GB of CUDA libraries
-# (nvidia-*, cuda-*, triton) that a CPU never loads; torch imports and runs without them
-# (docs/lerobot.md). So every pinned package is installed from the freeze with --no-deps, less
-# those. LEROBOT_CUDA=1 installs the full dependency tree instead (a GPU machine for training).
-CUDA="${LEROBOT_CUDA:-0}"
-CUDA_PKGS='^(nvidia-|cuda-|triton==)'
 STAMP="$VENV/.requirements.sha256"
-WANT="$( (cat requirements-lerobot.txt constraints-lerobot.txt; echo "cuda=$CUDA") | sha256sum | cut -d' ' -f1)"
+WANT="$(cat requirements-lerobot.txt constraints-lerobot.txt | sha256sum | cut -d' ' -f1)"
 if [ -x "$VENV/bin/python" ] && [ "$(cat "$STAMP" 2>/dev/null || true)" = "$WANT" ]; then
   exit 0
 fi
@@ -53,16 +46,10 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 is_py312 "$VENV/bin/python" || { echo "[setup-lerobot] error: $VENV is not a Python 3.12 venv;" \
   "remove it and rerun" >&2; exit 1; }
-if [ "$CUDA" = "1" ]; then
-  echo "[setup-lerobot] installing LeRobot 0.6.1 pinned, with CUDA (first run: ~15 min, ~5.5 GB)"
-  "$VENV/bin/python" -m pip install -q -r requirements-lerobot.txt -c constraints-lerobot.txt
-else
-  echo "[setup-lerobot] installing LeRobot 0.6.1 pinned, CPU only (first run: minutes, ~2 GB)"
-  PINS="$(mktemp)"
-  grep -E '^[A-Za-z0-9_.-]+==' constraints-lerobot.txt | grep -v -E "$CUDA_PKGS" > "$PINS"
-  "$VENV/bin/python" -m pip install -q --no-deps -r "$PINS"
-  rm -f "$PINS"
-fi
+# torch 2.11 from PyPI is the CUDA build and needs its CUDA libraries even on a CPU (without
+# them `import torch` fails: libcudnn.so.9 missing); no CPU build is reachable (docs/lerobot.md).
+echo "[setup-lerobot] installing LeRobot 0.6.1 pinned (first run: ~15 min, ~5.4 GB download)"
+"$VENV/bin/python" -m pip install -q -r requirements-lerobot.txt -c constraints-lerobot.txt
 "$VENV/bin/python" -c 'import lerobot.policies.act.modeling_act, lerobot.datasets.lerobot_dataset, accelerate'
 echo "$WANT" > "$STAMP"
 echo "[setup-lerobot] ok: $VENV ($("$VENV/bin/python" -c 'import importlib.metadata as m; print("lerobot", m.version("lerobot"), "torch", m.version("torch"))'))"
