@@ -1,10 +1,11 @@
 """LeRobot checkpoints through the harness, real processes: a tiny random LeRobot ACT made and
-saved by LeRobot itself (ACT_LEROBOT_PYTHON; src/act_policy_node/test/lerobot_reference.py),
+saved by LeRobot itself (ACT_LEROBOT_PYTHON; src/act_policy_node/test/lerobot_cases.py, made in the
+session's one LeRobot run),
 in both of LeRobot's layouts (processor files; pre-0.4 statistics inside model.safetensors),
 is an `act` arm of an experiment: `act-eval run` serves it with `ros2 run act_policy_node
 policy -p checkpoint:=<folder>`, the episodes record its identity, and `audit --repolicy`
-re-runs it and passes. Folders for another robot, policy or with broken statistics stop the
-node at start: exit 2, one line."""
+re-runs it and passes. Folders for another robot, policy or with broken statistics are refused
+by the node's loader in one line; a real node start on one of them exits 2 with that line."""
 import argparse
 import json
 import os
@@ -21,39 +22,19 @@ from safetensors.torch import load_file, save_file
 from act_eval_orchestrator import cli
 from act_eval_orchestrator.core.audit import audit_experiment
 from act_eval_orchestrator.runner import run_main
-from act_policy_node.core.checkpoint import checkpoint_sha256
+from act_policy_node.core.checkpoint import CheckpointError, checkpoint_sha256
 from act_policy_node.core.policy_loader import load_policy
 from nodeproc import ROOT
 
 LEROBOT_PYTHON = os.environ.get("ACT_LEROBOT_PYTHON", "")
 HAVE_LEROBOT = bool(LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file())
-REFERENCE = ROOT / "src/act_policy_node/test/lerobot_reference.py"
-H, W, STEPS = 48, 64, 12
+sys.path.insert(0, str(ROOT / "src/act_policy_node/test"))
+from lerobot_cases import NODE_HW  # noqa: E402
+
+(H, W), STEPS = NODE_HW, 12
 pytestmark = pytest.mark.skipif(
     not HAVE_LEROBOT and os.environ.get("ACT_REQUIRE_LEROBOT") != "1",
     reason="ACT_LEROBOT_PYTHON does not name LeRobot's Python (scripts/setup_lerobot_env.sh)")
-
-
-def lerobot_env(tmp: Path) -> dict:
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "AMENT_PREFIX_PATH")}
-    env.update(HF_HUB_OFFLINE="1", HF_HOME=str(tmp / "hf"), HF_LEROBOT_HOME=str(tmp / "hf_lr"))
-    return env
-
-
-def make_lerobot_checkpoint(tmp: Path, name: str, **changes) -> Path:
-    """A random LeRobot ACT (top camera, H x W) saved by LeRobot as its trainer saves one."""
-    case = {"name": name, "checkpoint_dir": str(tmp / name), "state_dim": 14, "action_dim": 14,
-            "image_hw": [H, W], "chunk_size": 8, "n_action_steps": 8, "dim_model": 32,
-            "n_heads": 2, "dim_feedforward": 64, "n_encoder_layers": 1, "n_decoder_layers": 1,
-            "n_vae_encoder_layers": 1, "latent_dim": 4, "use_vae": True, "cameras": ["top"],
-            "seed": 7, **changes}
-    spec = tmp / f"{name}.json"
-    spec.write_text(json.dumps({"cases": [case], "threads": 2}))
-    proc = subprocess.run([LEROBOT_PYTHON, str(REFERENCE), str(spec)], capture_output=True,
-                          text=True, env=lerobot_env(tmp), timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return tmp / name
 
 
 def legacy_copy(src: Path, dst: Path) -> Path:
@@ -74,13 +55,11 @@ def legacy_copy(src: Path, dst: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    if not HAVE_LEROBOT:
-        pytest.fail(f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is not a "
-                    "Python (run scripts/setup_env.sh)")
-    tmp = tmp_path_factory.mktemp("lerobot_ckpt")
-    processor = make_lerobot_checkpoint(tmp, "processor")
-    return {"processor": processor, "legacy": legacy_copy(processor, tmp / "legacy")}
+def checkpoints(lerobot_reference_run, tmp_path_factory):
+    """The node case of the session's one LeRobot run (root conftest.py), and its legacy copy."""
+    processor = lerobot_reference_run["node_checkpoint"]
+    return {"processor": processor,
+            "legacy": legacy_copy(processor, tmp_path_factory.mktemp("lerobot_legacy") / "legacy")}
 
 
 def test_lerobot_arms_run_record_and_pass_the_audit_with_repolicy(checkpoints, tmp_path, capsys):
@@ -138,18 +117,41 @@ def _nan_state_std(d):
     save_file(stats, str(f))
 
 
-@pytest.mark.parametrize("edit, message", [
-    (_edit_config(**{"input_features/observation.state/shape": [6]}), "observation.state shape \\[6\\]"),
-    (_rename_camera, "needs camera\\(s\\) \\['cam_high'\\]"),
-    (_edit_config(type="diffusion"), "policy type 'diffusion' is not supported"),
-    (lambda d: (d / "policy_postprocessor.json").unlink(), "policy_postprocessor.json is missing"),
-    (_nan_state_std, "observation.state.std is not finite"),
-    (_edit_config(dim_feedforward=128), "has shape"),
-], ids=["state_dim", "camera", "diffusion", "no_postprocessor", "nan_stats", "shapes"])
-def test_a_bad_lerobot_folder_stops_the_node_with_one_line(checkpoints, tmp_path, edit, message):
-    folder = tmp_path / "bad"
+BAD_FOLDERS = {  # name: (edit, the one line's message)
+    "state_dim": (_edit_config(**{"input_features/observation.state/shape": [6]}),
+                  "observation.state shape \\[6\\]"),
+    "camera": (_rename_camera, "needs camera\\(s\\) \\['cam_high'\\]"),
+    "diffusion": (_edit_config(type="diffusion"), "policy type 'diffusion' is not supported"),
+    "no_postprocessor": (lambda d: (d / "policy_postprocessor.json").unlink(),
+                         "policy_postprocessor.json is missing"),
+    "nan_stats": (_nan_state_std, "observation.state.std is not finite"),
+    "shapes": (_edit_config(dim_feedforward=128), "has shape"),
+}
+
+
+def _bad_copy(checkpoints, tmp_path, name):
+    folder = tmp_path / name
     shutil.copytree(checkpoints["processor"], folder)
-    edit(folder)
+    BAD_FOLDERS[name][0](folder)
+    return folder
+
+
+@pytest.mark.parametrize("name", sorted(set(BAD_FOLDERS) - {"camera"}))
+def test_a_bad_lerobot_folder_is_refused_by_the_nodes_loader_in_one_line(checkpoints, tmp_path, name):
+    """The loader the node starts with (load_policy, the stock scenes' cameras), in-process: the
+    node turns exactly this error into its one line and exit 2 (the node start below checks
+    that path once; a node start per folder costs a torch import each)."""
+    folder = _bad_copy(checkpoints, tmp_path, name)
+    before = sorted(p.name for p in folder.iterdir())
+    with pytest.raises(CheckpointError) as info:
+        load_policy(folder)
+    assert "\n" not in str(info.value) and re.search(BAD_FOLDERS[name][1], str(info.value))
+    assert sorted(p.name for p in folder.iterdir()) == before  # nothing written
+
+
+def test_a_bad_lerobot_folder_stops_the_node_with_one_line(checkpoints, tmp_path):
+    """A real node start (ros2 run) on a folder needing a camera our scenes lack: exit 2, one line."""
+    folder = _bad_copy(checkpoints, tmp_path, "camera")
     before = sorted(p.name for p in folder.iterdir())
     proc = subprocess.run([sys.executable, str(ROOT / "scripts/bin/ros2"), "run", "act_policy_node",
                            "policy", "--ros-args", "-p", f"checkpoint:={folder}"],
@@ -157,5 +159,5 @@ def test_a_bad_lerobot_folder_stops_the_node_with_one_line(checkpoints, tmp_path
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert len(lines) == 1 and lines[0].startswith("policy: error: "), proc.stderr
-    assert re.search(message, lines[0]), lines[0]
+    assert re.search(BAD_FOLDERS["camera"][1], lines[0]), lines[0]
     assert sorted(p.name for p in folder.iterdir()) == before  # nothing written

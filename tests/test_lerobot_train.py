@@ -1,4 +1,5 @@
-"""scripts/train_lerobot.py, a smoke run: two tiny demos exported with `act-sim export-lerobot`,
+"""scripts/train_lerobot.py, a smoke run: two tiny demos exported with `act-sim export-lerobot`
+(the session's export, root conftest.py's lerobot_export_run),
 LeRobot's own trainer (`lerobot-train`, in ACT_LEROBOT_PYTHON) for 2 steps at a tiny size, then
 rerun with 3 steps (resumes from `checkpoints/last`), then its checkpoint is served by our
 loader and starts the real policy node (`ros2 run act_policy_node policy`)."""
@@ -15,7 +16,7 @@ from act_policy_node.core.policy_loader import load_policy
 from nodeproc import ROOT
 
 sys.path.insert(0, str(ROOT / "src/act_sim_node/test"))
-from test_lerobot_export import HAVE_LEROBOT, LEROBOT_PYTHON, make_demos  # noqa: E402
+from test_lerobot_export import HAVE_LEROBOT  # noqa: E402
 
 pytestmark = pytest.mark.skipif(
     not HAVE_LEROBOT and os.environ.get("ACT_REQUIRE_LEROBOT") != "1",
@@ -26,24 +27,22 @@ TINY = ["image_height_px=12", "image_width_px=16", "camera_names=[top,angle]", "
         "num_workers=0"]
 
 
-def train(tmp_path, steps):
-    cmd = [sys.executable, str(ROOT / "scripts/train_lerobot.py"), "--dataset", str(tmp_path / "lr"),
+def train(tmp_path, dataset, steps):
+    cmd = [sys.executable, str(ROOT / "scripts/train_lerobot.py"), "--dataset", str(dataset),
            "--out", str(tmp_path / "run"), "--variant", "no_encoder", "--seed", "0",
            *[a for s in TINY + [f"steps={steps}"] for a in ("--set", s)]]
     env = dict(os.environ, HF_HOME=str(tmp_path / "hf"))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
 
 
-def test_lerobot_trainer_makes_a_checkpoint_our_node_serves(tmp_path):
-    assert HAVE_LEROBOT, f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is missing"
-    make_demos(tmp_path / "demos")
-    out = subprocess.run([sys.executable, "-m", "act_sim_node.cli", "export-lerobot", str(tmp_path / "demos"),
-                          "--out", str(tmp_path / "lr"), "--quiet"], capture_output=True, text=True, timeout=900)
+def test_lerobot_trainer_makes_a_checkpoint_our_node_serves(lerobot_export_run, tmp_path):
+    # the dataset: the session's export of make_demos (root conftest.py), also round-tripped
+    out = lerobot_export_run["proc"]
     assert out.returncode == 0, out.stderr[-2000:]
-    first = train(tmp_path, 2)
+    first = train(tmp_path, lerobot_export_run["dataset"], 2)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-3000:]
     assert "settings LeRobot cannot match" in first.stdout and "backbone_norm" in first.stdout
-    second = train(tmp_path, 3)
+    second = train(tmp_path, lerobot_export_run["dataset"], 3)
     assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-3000:]
     assert "resuming" in second.stdout
     state = tmp_path / "run/checkpoints/last/training_state/training_step.json"

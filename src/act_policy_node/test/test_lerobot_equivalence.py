@@ -7,13 +7,13 @@ pipelines, and runs LeRobot's select_action on observations written here. Our
 LeRobotActPolicy then loads the same folders (no LeRobot import) and must produce the same
 actions: chunked (n_action_steps below and equal to the chunk), temporal ensembling (LeRobot's
 ensembler, positive and negative coefficient), with and without the VAE encoder, two cameras,
-and the pre-0.4 layout with the statistics inside model.safetensors. The refusals (one line)
+and the pre-0.4 layout with the statistics inside model.safetensors. The cases
+(lerobot_cases.py) are made in one LeRobot run per session (root conftest.py). The refusals (one line)
 are checked on copies of those folders; the config-only refusals need no LeRobot.
 """
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -31,23 +31,10 @@ from act_policy_node.core.lerobot_checkpoint import (  # noqa: E402
     LeRobotCheckpointError, is_lerobot_checkpoint, load_lerobot_checkpoint)
 from act_policy_node.core.lerobot_policy import LeRobotActPolicy  # noqa: E402
 
+from lerobot_cases import CASES, STEPS  # noqa: E402
+
 LEROBOT_PYTHON = os.environ.get("ACT_LEROBOT_PYTHON", "")
 TOL = 1e-5
-STEPS = 20
-H, W = 64, 96  # a 2x3 backbone feature map: rows and columns cannot be confused
-SMALL = {"state_dim": 14, "action_dim": 14, "image_hw": [H, W], "chunk_size": 8,
-         "dim_model": 32, "n_heads": 2, "dim_feedforward": 64, "n_encoder_layers": 2,
-         "n_decoder_layers": 1, "n_vae_encoder_layers": 1, "latent_dim": 4}
-CASES = {
-    "chunked_vae": dict(use_vae=True, n_action_steps=5, cameras=["top"], seed=0),
-    "chunked_no_vae": dict(use_vae=False, n_action_steps=8, cameras=["top"], seed=1),
-    "ensemble_vae": dict(use_vae=True, n_action_steps=1, temporal_ensemble_coeff=0.01,
-                         cameras=["top"], seed=2),
-    "ensemble_no_vae": dict(use_vae=False, n_action_steps=1, temporal_ensemble_coeff=-0.5,
-                            cameras=["top"], seed=3),
-    "two_cameras": dict(use_vae=True, n_action_steps=3, cameras=["top", "left_wrist"], seed=4,
-                        n_decoder_layers=2),
-}
 HAVE_LEROBOT = bool(LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file())
 # run_tests.sh (make test) sets ACT_REQUIRE_LEROBOT=1: there a missing LeRobot is a failure.
 REQUIRE_LEROBOT = os.environ.get("ACT_REQUIRE_LEROBOT") == "1"
@@ -57,50 +44,12 @@ needs_lerobot = pytest.mark.skipif(
            "pinned LeRobot environment); the equivalence tests need LeRobot itself")
 
 
-def _observations(folder: Path, cameras, seed):
-    """Fixed observations: qpos near the stats' scale, uint8 frames; saved without pickle."""
-    rng = np.random.default_rng(100 + seed)
-    folder.mkdir(parents=True)
-    qpos = rng.standard_normal((STEPS, 14)) * 0.5
-    np.save(folder / "qpos.npy", qpos, allow_pickle=False)
-    images = {}
-    for c in cameras:
-        images[c] = rng.integers(0, 256, (STEPS, H, W, 3), dtype=np.uint8)
-        np.save(folder / f"images_{c}.npy", images[c], allow_pickle=False)
-    return qpos, images
-
-
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    """Run LeRobot once over every case: {name: (folder, qpos, images, actions, chunk0)}."""
-    if not HAVE_LEROBOT:
-        if REQUIRE_LEROBOT:
-            pytest.fail(f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is not "
-                        "a Python (run scripts/setup_env.sh, which builds .venv-lerobot)")
-        pytest.skip("ACT_LEROBOT_PYTHON not set")
-    root = tmp_path_factory.mktemp("lerobot")
-    cases, obs = [], {}
-    for name, extra in CASES.items():
-        case = {**SMALL, **extra, "name": name, "checkpoint_dir": str(root / name / "ckpt"),
-                "inputs_dir": str(root / name / "inputs"), "out_dir": str(root / name / "out")}
-        obs[name] = _observations(Path(case["inputs_dir"]), case["cameras"], case["seed"])
-        cases.append(case)
-    spec = root / "spec.json"
-    spec.write_text(json.dumps({"cases": cases, "threads": 2}))
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "AMENT_PREFIX_PATH")}
-    env.update(HF_HUB_OFFLINE="1", HF_HOME=str(root / "hf"), HF_LEROBOT_HOME=str(root / "hf_lr"))
-    proc = subprocess.run([LEROBOT_PYTHON, str(HERE / "lerobot_reference.py"), str(spec)],
-                          capture_output=True, text=True, env=env, timeout=1200)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    print(proc.stdout.strip().splitlines()[-1])
-    out = {}
-    for case in cases:
-        res = Path(case["out_dir"])
-        out[case["name"]] = (Path(case["checkpoint_dir"]), *obs[case["name"]],
-                             np.load(res / "actions.npy", allow_pickle=False),
-                             np.load(res / "chunk0.npy", allow_pickle=False))
-    return out
+def reference(lerobot_reference_run):
+    """LeRobot's run over every case (once per session, root conftest.py):
+    {name: (folder, qpos, images, actions, chunk0)}."""
+    print(lerobot_reference_run["versions"])
+    return lerobot_reference_run["cases"]
 
 
 def _rollout(policy, qpos, images):

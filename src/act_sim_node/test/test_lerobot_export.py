@@ -48,15 +48,15 @@ def act_sim(*args, env=None):
 
 
 @needs_lerobot
-def test_round_trip_through_lerobot_reader_matches_every_frame(tmp_path):
-    assert HAVE_LEROBOT, f"ACT_REQUIRE_LEROBOT=1 but ACT_LEROBOT_PYTHON={LEROBOT_PYTHON!r} is missing"
-    episodes = make_demos(tmp_path / "demos")
-    out = act_sim("export-lerobot", str(tmp_path / "demos"), "--out", str(tmp_path / "lr"), "--quiet")
+def test_round_trip_through_lerobot_reader_matches_every_frame(lerobot_export_run, tmp_path):
+    # the export itself is the session's (root conftest.py): the trainer test trains on it
+    episodes, out = lerobot_export_run["episodes"], lerobot_export_run["proc"]
     assert out.returncode == 0, out.stderr[-2000:]
     assert "exported 2 episodes, 15 frames at 50 fps" in out.stdout
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV", "AMENT_PREFIX_PATH")}
     env.update(HF_HUB_OFFLINE="1", HF_HOME=str(tmp_path / "hf"))
-    back = subprocess.run([LEROBOT_PYTHON, str(HERE / "lerobot_read_back.py"), str(tmp_path / "lr"),
+    back = subprocess.run([LEROBOT_PYTHON, str(HERE / "lerobot_read_back.py"),
+                           str(lerobot_export_run["dataset"]),
                            str(tmp_path / "back")], capture_output=True, text=True, timeout=900, env=env)
     assert back.returncode == 0, back.stderr[-2000:]
     got = {p.stem: np.load(p, allow_pickle=False) for p in (tmp_path / "back").glob("*.npy")}
