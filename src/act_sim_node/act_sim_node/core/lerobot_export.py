@@ -162,8 +162,8 @@ def export_lerobot(data_dir, out_dir, python: Optional[str] = None, repo_id: Opt
 
     data_dir, out_dir = pathlib.Path(data_dir), pathlib.Path(out_dir)
     _check_out(out_dir)
+    manifest, files = _episode_files(data_dir)   # the input's problems first, then the interpreter
     exe = lerobot_python(python)
-    manifest, files = _episode_files(data_dir)
     first = read_demo_episode(files[0])
     cameras = sorted(k[len("images/"):] for k in first if k.startswith("images/"))
     if not cameras:
