@@ -6,6 +6,7 @@
 # (stamp = their sha256, as for .venv). First run: ~15 min and ~5.4 GB (torch's CUDA wheels).
 # Usage: scripts/setup_lerobot_env.sh      (called by scripts/setup_env.sh)
 #   LEROBOT_VENV=DIR     install somewhere else (default: .venv-lerobot in the repository)
+#   LEROBOT_WHEELS=DIR   the wheel cache (default ~/.cache/act-harness/lerobot-wheels)
 #   LEROBOT_PYTHON=EXE   the Python 3.12 to build it from (default: python3.12 on PATH, then
 #                        pyenv's newest 3.12)
 set -euo pipefail
@@ -49,7 +50,14 @@ is_py312 "$VENV/bin/python" || { echo "[setup-lerobot] error: $VENV is not a Pyt
 # torch 2.11 from PyPI is the CUDA build and needs its CUDA libraries even on a CPU (without
 # them `import torch` fails: libcudnn.so.9 missing); no CPU build is reachable (docs/lerobot.md).
 echo "[setup-lerobot] installing LeRobot 0.6.1 pinned (first run: ~15 min, ~5.4 GB download)"
-"$VENV/bin/python" -m pip install -q -r requirements-lerobot.txt -c constraints-lerobot.txt
+# The pinned wheels are kept in a cache outside the clone (LEROBOT_WHEELS), so a second clone on
+# the same machine (CI's fresh one, a worktree) installs from disk instead of downloading
+# ~5 GB again; `pip download` fetches only what the cache lacks, then the install is offline.
+WHEELS="${LEROBOT_WHEELS:-${XDG_CACHE_HOME:-$HOME/.cache}/act-harness/lerobot-wheels}"
+mkdir -p "$WHEELS"
+"$VENV/bin/python" -m pip download -q -r requirements-lerobot.txt -c constraints-lerobot.txt -d "$WHEELS"
+"$VENV/bin/python" -m pip install -q --no-index --find-links "$WHEELS" \
+  -r requirements-lerobot.txt -c constraints-lerobot.txt
 "$VENV/bin/python" -c 'import lerobot.policies.act.modeling_act, lerobot.datasets.lerobot_dataset, accelerate'
 echo "$WANT" > "$STAMP"
 echo "[setup-lerobot] ok: $VENV ($("$VENV/bin/python" -c 'import importlib.metadata as m; print("lerobot", m.version("lerobot"), "torch", m.version("torch"))'))"
