@@ -93,11 +93,15 @@ def remove_stale_staging(cells: List[Episode], bags_root, cfg) -> None:
 
 @functools.lru_cache(maxsize=None)
 def _checkpoint_sha256_of(path: str) -> str:
-    """checkpoint_sha256, hashed once per file version (size, mtime, inode of both files):
+    """checkpoint_sha256, hashed once per file version (size, mtime, inode of each file):
     every episode record names it, and hashing the cpu preset's 37 MB took 0.1-0.9 s an episode."""
     from act_policy_node.core.checkpoint import checkpoint_paths
 
-    version = tuple((st.st_size, st.st_mtime_ns, st.st_ino) for st in map(os.stat, checkpoint_paths(path)))
+    if os.path.isdir(path):   # a LeRobot pretrained_model folder: every file in it
+        files = sorted(str(f) for f in pathlib.Path(path).iterdir() if f.is_file())
+    else:
+        files = checkpoint_paths(path)
+    version = tuple((str(f), os.stat(f).st_size, os.stat(f).st_mtime_ns, os.stat(f).st_ino) for f in files)
     return _checkpoint_sha256_cached(str(path), version)
 
 

@@ -14,6 +14,7 @@ destroy_node, shutdown). Errors are told apart by *where* they happen:
 from __future__ import annotations
 
 import functools
+import io
 import os
 import sys
 import traceback
@@ -48,12 +49,33 @@ def make_executor(context=None):
     default mutually exclusive callback group)."""
     name = executor_name()
     if name == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor(context=context)
+        return _events_executor(context)
     if name == "multi":
         return MultiThreadedExecutor(context=context)
     return SingleThreadedExecutor(context=context)
+
+
+def _events_executor(context):
+    """rclpy's EventsExecutor. Its constructor calls faulthandler.enable() on sys.stderr, which
+    raises io.UnsupportedOperation where stderr is no real file (pytest's capture, a notebook,
+    an embedding program): then the process's original stderr is used for those tracebacks,
+    or, without one, the SingleThreadedExecutor."""
+    from rclpy.experimental import EventsExecutor
+
+    try:
+        sys.stderr.fileno()
+    except (AttributeError, ValueError, io.UnsupportedOperation):
+        original = sys.__stderr__
+        try:
+            original.fileno()
+        except (AttributeError, ValueError, io.UnsupportedOperation):
+            return SingleThreadedExecutor(context=context)
+        captured, sys.stderr = sys.stderr, original
+        try:
+            return EventsExecutor(context=context)
+        finally:
+            sys.stderr = captured
+    return EventsExecutor(context=context)
 
 
 def guard(callback: Callable, drops: DropLog, kind: str) -> Callable:
