@@ -45,6 +45,17 @@ def make_executor(name: str, context):
     raise ValueError(name)
 
 
+def spin_until_shutdown(executor_name, context, node) -> None:
+    """Spin `node` with the named executor until the context shuts down or Ctrl-C."""
+    executor = make_executor(executor_name, context)
+    executor.add_node(node)
+    try:
+        while context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+
+
 def run_sim(args) -> None:
     import rclpy
     from rclpy.node import Node
@@ -141,13 +152,7 @@ def run_policy(args) -> None:
                                  CONTROLLER_QOS)
         node.create_subscription(Int32MultiArray, "reward", lambda m: got((int(m.data[0]), int(m.data[1])), "r"),
                                  CONTROLLER_QOS)
-    executor = make_executor(args.executor, context)
-    executor.add_node(node)
-    try:
-        while context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+    spin_until_shutdown(args.executor, context, node)
 
 
 def run_recorder(args) -> None:
@@ -167,13 +172,7 @@ def run_recorder(args) -> None:
                             (Int32MultiArray, "reward"), (Float64MultiArray, "sim_state"),
                             (Image, "camera/top/image_raw")):
         node.create_subscription(msg_type, topic, kept.append, RECORDER_QOS, raw=True)
-    executor = make_executor(args.executor, context)
-    executor.add_node(node)
-    try:
-        while context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
+    spin_until_shutdown(args.executor, context, node)
 
 
 def measure(args, executor: str, setup: str) -> dict:
