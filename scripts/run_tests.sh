@@ -4,6 +4,10 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export PYTHONHASHSEED=0
+# One OpenMP thread per process: the tests start several processes at once (nodes, CLIs,
+# a recorder) on 2 cores, where a second thread per process only waits for a core. Tiny
+# models gain nothing from it; the policy nodes run with 1 thread anyway.
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 # The LeRobot tests fail (not skip) when LeRobot's venv is missing, unless the set-up was told
 # to skip it (ACT_SKIP_LEROBOT=1).
 if [ "${ACT_SKIP_LEROBOT:-0}" = "1" ]; then

@@ -87,6 +87,10 @@ def test_node_faults_are_detected_and_the_episode_rerun(tmp_path, reference, fau
     assert "restarting the nodes" in out, out
     ref_episodes, ref_results = reference
     assert outcome(bags) == ref_episodes                 # same episodes, same rewards
+    # The replacement sim numbers its episodes above the killed one's (2 above the last id it
+    # announced), so no late message of the killed attempt can carry a rerun episode's id.
+    ids = [json.loads(p.read_text())["sim_episode_id"] for p in finished(bags)]
+    assert ids[1] >= ids[0] + 3 and ids[2] == ids[1] + 1, ids
     assert not list((bags / "faults").rglob(".staging-*"))
     # The dead node's own Fast DDS segments were removed (kill -9 leaves them behind).
     assert victim_shm and not [p for p in victim_shm if os.path.exists(p)]

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import json
 import time
-from typing import List
+from typing import List, Optional
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from std_srvs.srv import Trigger
 
+from act_sim_node.contract import stamps
 from act_sim_node.contract.spin import make_executor
 
 from .launch import NodeProcess
@@ -48,6 +49,8 @@ class Controller:
         self.executor.add_node(recorder)
         self.reset_client = recorder.create_client(Trigger, "reset")
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
+        #: The episode id of the sim's last answered reset (None: none yet, or since a restart).
+        self.last_episode_id: Optional[int] = None
 
     def _call(self, client, request, timeout_s: float, try_s: float = 2.0):
         """Call a service, retrying every `try_s` seconds until `timeout_s`: right after a
@@ -79,7 +82,15 @@ class Controller:
         reply = self._call(self.reset_client, Trigger.Request(), timeout_s)
         if not reply.success:
             raise ValueError(f"sim refused the reset: {reply.message}")
-        return json.loads(reply.message)
+        try:
+            info = json.loads(reply.message)
+        except ValueError:
+            info = None
+        episode = info.get("episode") if isinstance(info, dict) else None
+        if type(episode) is not int or not 0 <= episode <= stamps.MAX_EPISODE:
+            raise EpisodeFailed(f"the sim's reset answer names no episode id: {reply.message[:200]!r}")
+        self.last_episode_id = episode
+        return info
 
 
 def run_episode(controller: Controller, pose, steps: int, processes: List[NodeProcess],

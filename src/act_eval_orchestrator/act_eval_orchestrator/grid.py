@@ -125,6 +125,9 @@ class NodeManager:
         self.policy: Optional[NodeProcess] = None
         self.current = None
         self.starts = 0
+        #: The id the next sim started publishes first (its `first_episode_id`): 0 for the
+        #: first sim, above every id a replaced one may have used after a restart.
+        self.first_episode_id = 0
         #: True until a node started last has served one whole episode: its first step may
         #: include checkpoint loading, so it gets FIRST_STEP_TIMEOUT_S instead of HANG_TIMEOUT_S.
         self.fresh = True
@@ -138,7 +141,8 @@ class NodeManager:
         if self.sim is None:
             self.sim = NodeProcess("act_sim_node", "sim", {
                 "config": str(resolve_path(self.cfg.sim_config)), "task": self.cfg.task,
-                "episode_length_steps": self.steps, "initial_pose": self.first_pose},
+                "episode_length_steps": self.steps, "initial_pose": self.first_pose,
+                "first_episode_id": self.first_episode_id},
                 self.logs / f"sim.{self.starts}.log", self.env, hold=self.hold)
             self.starts += 1
             self.fresh = True
@@ -159,11 +163,19 @@ class NodeManager:
         for proc in self.processes:
             proc.remember_shm()
 
-    def restart(self) -> None:
+    def restart(self, last_episode_id: Optional[int]) -> None:
         """Kill both (a dead or hung one and its partner, whose episode state is now stale);
-        the next `use` starts fresh ones. Orphaned shared-memory files are removed."""
+        the next `use` starts fresh ones. Orphaned shared-memory files are removed.
+
+        `last_episode_id` is the largest episode id the killed sim announced (None: none
+        since it started). It may have reset once more without its answer arriving, so the
+        next sim starts 2 above it: a message of the killed episode that arrives late carries
+        an id no new episode has (a restarted sim counting from 0 again made a late step-0
+        command of the killed attempt land in the rerun's recording)."""
         for proc in self.processes:
             proc.kill()
+        used = self.first_episode_id if last_episode_id is None else max(last_episode_id, self.first_episode_id)
+        self.first_episode_id = used + 2
         self.sim = self.policy = self.current = None
 
     def stop(self) -> None:
@@ -262,8 +274,9 @@ class CellRunner:
                      f"nodes and rerunning it (attempt {attempt + 1} of {MAX_EPISODE_ATTEMPTS})")
                 self.restarts += 1
                 if not isinstance(exc, IncompleteRecording):
-                    nodes.restart()
-                self.recorder.clear()
+                    nodes.restart(self.controller.last_episode_id)
+                    self.controller.last_episode_id = None
+                self.recorder.clear(episode_floor=nodes.first_episode_id)
         record = episode_record(self.cfg, self.suite, e, self.steps, data, self.sim_cfg, self.exp_hash,
                                 self.revision)
         return record, sorted(data["messages"], key=lambda m: m[2])

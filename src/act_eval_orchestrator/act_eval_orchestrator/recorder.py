@@ -49,6 +49,8 @@ class EpisodeRecorder(Node):
         super().__init__(name, context=context)
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
         self.max_step = stamps.MAX_STEP if max_step is None else int(max_step)
+        #: Episodes below this id are of nodes replaced after a fault (clear()); dropped.
+        self.episode_floor = 0
         self.messages: Dict[int, List[tuple]] = defaultdict(list)
         self.rewards: Dict[int, Dict[int, dict]] = defaultdict(dict)
         self.frame_sha256: Dict[int, Dict[str, Dict[int, str]]] = defaultdict(lambda: defaultdict(dict))
@@ -86,6 +88,9 @@ class EpisodeRecorder(Node):
             episode, step = key
             if step > self.max_step:
                 return self.drops.drop("step beyond the episode", f"{resolved} step {step} > {self.max_step}")
+            if episode < self.episode_floor:
+                return self.drops.drop("episode of replaced nodes", f"{resolved} episode {episode} < "
+                                       f"{self.episode_floor}")
             if not self._admit(episode):
                 return
             if self.max_step < stamps.MAX_STEP and len(self.messages[episode]) >= \
@@ -150,10 +155,14 @@ class EpisodeRecorder(Node):
                 "frame_sha256": {c: dict(v) for c, v in self.frame_sha256.pop(episode, {}).items()}}
         return data
 
-    def clear(self) -> None:
-        """Forget everything (after the nodes were restarted: episode ids start over)."""
+    def clear(self, episode_floor: Optional[int] = None) -> None:
+        """Forget everything (a discarded attempt); with `episode_floor` (the nodes were
+        restarted, the new sim counts from there), drop from now on every message of an
+        episode below it: the killed nodes' late messages."""
         for store in (self.messages, self.rewards, self.frame_sha256, self.seen):
             store.clear()
+        if episode_floor is not None:
+            self.episode_floor = max(self.episode_floor, int(episode_floor))
 
     def discard_before(self, episode: int) -> None:
         for store in (self.messages, self.rewards, self.frame_sha256, self.seen):

@@ -13,7 +13,10 @@ REPO_ROOT = PKG_ROOT.parents[1]
 if str(PKG_ROOT) not in sys.path:
     sys.path.insert(0, str(PKG_ROOT))
 
-torch.set_num_threads(2)
+# One intra-op thread: the tests share 2 cores with the node processes they start, where a
+# second OpenMP thread waits for a core (a tiny training step took 4 s with 2, 0.9 s with 1
+# under load); results do not depend on it (each comparison runs in one process).
+torch.set_num_threads(1)
 
 TINY = [  # a tiny override of the cpu preset: 24x32 images, width 32, chunk 8
     "image_height_px=24", "image_width_px=32", "hidden_dim=32", "n_heads=2", "ff_dim=64",

@@ -23,6 +23,7 @@ from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
 from .contract import messages as convert
+from .contract import stamps
 from .contract.drops import DropLog
 from .contract.qos import CLOCK_QOS, COMMAND_QOS, OBSERVATION_QOS
 from .contract.spin import guard, spin_node
@@ -36,6 +37,9 @@ from .core.typed_config import from_ros_params, to_ros_params
 #: The SimConfig fields, each a ROS parameter (typed_config.to_ros_params: 0 = the task's
 #: episode length, [""] = no cameras).
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
+#: Largest `first_episode_id`: leaves a billion resets before the int32 episode id of the
+#: contract (stamps.MAX_EPISODE) would overflow.
+MAX_FIRST_EPISODE_ID = stamps.MAX_EPISODE - 10**9
 
 
 def _default_config_path() -> str:
@@ -57,10 +61,17 @@ class SimNode(Node):
         self.config = from_ros_params(SimConfig, values, "sim parameters")
         self.declare_parameter("initial_pose", [0.0])   # [0.0] (unset) = draw one with pose_seed
         self.declare_parameter("pose_seed", 0)
+        # The id of the episode published at start-up; later resets count up from it. A runner
+        # that replaces a dead sim starts the new one above every id the old one used, so a
+        # late message of the old episode can never carry the id of a new one.
+        first_episode = self.declare_parameter("first_episode_id", 0).value
+        if type(first_episode) is not int or not 0 <= first_episode <= MAX_FIRST_EPISODE_ID:
+            raise ConfigError(f"first_episode_id={first_episode!r}: expected an integer in "
+                              f"0..{MAX_FIRST_EPISODE_ID}")
         self.add_on_set_parameters_callback(self._check_parameters)
 
         self.sim = AlohaSim(self.config)
-        self.episode = -1
+        self.episode = first_episode - 1
         #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
         self.timing = process_timing("sim")
         self._render_ns = 0
@@ -117,7 +128,7 @@ class SimNode(Node):
                 except PoseError as exc:
                     self.get_logger().error(f"initial_pose refused: {exc}")
                     return SetParametersResult(successful=False, reason=str(exc))
-            elif param.name in _SIM_FIELDS or param.name == "config":
+            elif param.name in _SIM_FIELDS or param.name in ("config", "first_episode_id"):
                 return SetParametersResult(successful=False,
                                            reason=f"{param.name} is fixed at launch; restart the node")
         return SetParametersResult(successful=True)
