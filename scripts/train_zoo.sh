@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Train the model zoo of the encoder ablation and export it into zoo/: cpu preset, with and
-# without the CVAE encoder, training seeds 0-2, on 50 scripted Transfer Cube demos.
+# without the CVAE encoder, training seeds 0-2, on 50 scripted demos of TASK (Transfer Cube
+# by default; TASK=insertion for the Insertion zoo, named cpu_insertion_<variant>_s<seed>).
 #   source env.sh && scripts/train_zoo.sh            # all six; SEEDS="0" VARIANTS="encoder" for some
+#   TASK=insertion STEPS=16000 scripts/train_zoo.sh  # the Insertion zoo (issue 15)
+#   EXPORT="best final" scripts/train_zoo.sh         # also export the final weights (selection axis)
 # Training runs live in runs/zoo/<name>/ (git-ignored: periodic checkpoints and the resumable
 # 'last'); rerun after an interruption and each run continues from its last checkpoint
 # (every 1000 steps). A finished run's best-validation checkpoint (the original's
@@ -11,26 +14,34 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS="${STEPS:-8000}"
 DEVICE="${DEVICE:-auto}"
-DATA="${DATA:-data/transfer_cube_50}"
+TASK="${TASK:-transfer_cube}"
+DATA="${DATA:-data/${TASK}_50}"
 SEEDS="${SEEDS:-0 1 2}"
 VARIANTS="${VARIANTS:-encoder no_encoder}"
-demos_cmd=(act-sim demos --task transfer_cube --episodes 50 --seed 0 --out "$DATA"
+EXPORT="${EXPORT:-best}"
+case "$TASK" in
+  transfer_cube) prefix="cpu" ;;        # the names the committed zoo has had from the start
+  *) prefix="cpu_${TASK}" ;;
+esac
+demos_cmd=(act-sim demos --task "$TASK" --episodes 50 --seed 0 --out "$DATA"
            --config config/sim_cpu.yaml)
 if [ ! -f "$DATA/manifest.json" ]; then
   "${demos_cmd[@]}"
 fi
 for seed in $SEEDS; do
   for variant in $VARIANTS; do
-    name="cpu_${variant}_s${seed}"
+    name="${prefix}_${variant}_s${seed}"
     train_cmd=(act-policy train --config config/policy/cpu.yaml --variant "$variant"
                --data "$DATA" --seed "$seed" --steps "$STEPS" --out "runs/zoo/$name")
     if [ ! -f "runs/zoo/$name/final.safetensors" ]; then
       "${train_cmd[@]}" --device "$DEVICE"
     fi
-    if [ ! -f "zoo/$name/best.safetensors" ]; then
-      export_cmd=(act-policy export "runs/zoo/$name/best" "zoo/$name/best" --dtype bfloat16)
-      "${export_cmd[@]}" --reproduce "${demos_cmd[*]}" --reproduce "${train_cmd[*]}" \
-        --reproduce "${export_cmd[*]}"
-    fi
+    for which in $EXPORT; do
+      if [ ! -f "zoo/$name/$which.safetensors" ]; then
+        export_cmd=(act-policy export "runs/zoo/$name/$which" "zoo/$name/$which" --dtype bfloat16)
+        "${export_cmd[@]}" --reproduce "${demos_cmd[*]}" --reproduce "${train_cmd[*]}" \
+          --reproduce "${export_cmd[*]}"
+      fi
+    done
   done
 done

@@ -25,9 +25,16 @@ def write_experiment(tmp_path):
     return path
 
 
+def _default_sigint():
+    # A test session started in the background by a non-interactive shell (`cmd &`, nohup)
+    # inherits SIGINT ignored, and so would the run: give it Ctrl-C back, as in a terminal.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_run(path, bags):
     return subprocess.Popen(["act-eval", "run", str(path), "--bags", str(bags), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_default_sigint)
 
 
 def finished(bags):

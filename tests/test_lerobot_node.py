@@ -29,7 +29,7 @@ from nodeproc import ROOT
 LEROBOT_PYTHON = os.environ.get("ACT_LEROBOT_PYTHON", "")
 HAVE_LEROBOT = bool(LEROBOT_PYTHON and Path(LEROBOT_PYTHON).is_file())
 sys.path.insert(0, str(ROOT / "src/act_policy_node/test"))
-from lerobot_cases import NODE_HW  # noqa: E402
+from lerobot_cases import NODE_HW, config_json_edit  # noqa: E402
 
 (H, W), STEPS = NODE_HW, 12
 pytestmark = pytest.mark.skipif(
@@ -90,19 +90,6 @@ def test_lerobot_arms_run_record_and_pass_the_audit_with_repolicy(checkpoints, t
     assert "PASS: 2 of 2 bag(s) pass" in capsys.readouterr().out
 
 
-def _edit_config(**changes):
-    def edit(d):
-        cfg = json.loads((d / "config.json").read_text())
-        for key, value in changes.items():
-            target = cfg
-            *path, last = key.split("/")
-            for p in path:
-                target = target[p]
-            target[last] = value
-        (d / "config.json").write_text(json.dumps(cfg))
-    return edit
-
-
 def _rename_camera(d):
     cfg = json.loads((d / "config.json").read_text())
     cfg["input_features"]["observation.images.cam_high"] = cfg["input_features"].pop(
@@ -118,14 +105,14 @@ def _nan_state_std(d):
 
 
 BAD_FOLDERS = {  # name: (edit, the one line's message)
-    "state_dim": (_edit_config(**{"input_features/observation.state/shape": [6]}),
+    "state_dim": (config_json_edit(**{"input_features/observation.state/shape": [6]}),
                   "observation.state shape \\[6\\]"),
     "camera": (_rename_camera, "needs camera\\(s\\) \\['cam_high'\\]"),
-    "diffusion": (_edit_config(type="diffusion"), "policy type 'diffusion' is not supported"),
+    "diffusion": (config_json_edit(type="diffusion"), "policy type 'diffusion' is not supported"),
     "no_postprocessor": (lambda d: (d / "policy_postprocessor.json").unlink(),
                          "policy_postprocessor.json is missing"),
     "nan_stats": (_nan_state_std, "observation.state.std is not finite"),
-    "shapes": (_edit_config(dim_feedforward=128), "has shape"),
+    "shapes": (config_json_edit(dim_feedforward=128), "has shape"),
 }
 
 

@@ -6,6 +6,7 @@
     act-eval run config/experiments/NAME.yaml --stop-when-decided [--alpha 0.05] [--round-poses 10]
     act-eval run config/experiments/NAME.yaml --ray [auto|local|HOST:PORT] [--actors N]
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
+    act-eval conditions bags/A bags/B ... --out OUTDIR [--force] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
     act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
     act-eval plan bags/NAME --effect 0.05 [--power 0.8]   # or --baseline P --seed-sd S
@@ -50,6 +51,20 @@ def _cmd_report(args) -> int:
     json_path, md_path, png_path = write_report(results, out)
     print(md_path.read_text(encoding="utf-8").split("\n## Per seed")[0].rstrip())
     print(f"\nreport: {md_path}\nresults: {json_path}\nplot: {png_path}")
+    return 0
+
+
+def _cmd_conditions(args) -> int:
+    from .core.conditions import build_conditions, check_output_folder, write_conditions
+
+    def warn(message: str) -> None:
+        print(f"act-eval conditions: warning: {message}", file=sys.stderr)
+
+    table = build_conditions(args.dirs, compare=args.compare, warn=warn)
+    check_output_folder(table, args.out, force=args.force)
+    json_path, md_path, png_path = write_conditions(table, args.out)
+    print(md_path.read_text(encoding="utf-8").rstrip())
+    print(f"\ntable: {md_path}\ndata: {json_path}\nplot: {png_path}")
     return 0
 
 
@@ -155,6 +170,17 @@ def build_parser() -> argparse.ArgumentParser:
                         help="difference reported = ARM_A minus ARM_B (default: the "
                              "experiment's compare)")
     report.set_defaults(handler=_cmd_report)
+
+    cond = sub.add_parser("conditions", help="one comparison across experiments that differ in task, "
+                                             "execution mode, checkpoint selection or implementation: "
+                                             "which conclusions change (docs/statistics.md)")
+    cond.add_argument("dirs", nargs="+", help="experiment folders bags/<experiment>, one per task x condition")
+    cond.add_argument("--out", required=True, help="output folder for conditions.json/.md/.png; refused if "
+                                                   "it holds a table of other folders")
+    cond.add_argument("--force", action="store_true", help="overwrite a table of other folders in --out")
+    cond.add_argument("--compare", nargs=2, default=None, metavar=("ARM_A", "ARM_B"),
+                      help="difference = ARM_A minus ARM_B (default: the experiments' compare)")
+    cond.set_defaults(handler=_cmd_conditions)
 
     audit = sub.add_parser("audit", help="verify every bag of an experiment (re-score, "
                                          "re-simulate, provenance, completeness)")

@@ -38,6 +38,21 @@ NODE_CASE = {"name": "node_processor", "state_dim": 14, "action_dim": 14,
              "seed": 7}
 
 
+def config_json_edit(**changes):
+    """A folder edit for the refusal tests: set config.json values, a key "a/b/c" reaching
+    into nested mappings (e.g. "input_features/observation.state/shape")."""
+    def edit(d):
+        cfg = json.loads((d / "config.json").read_text())
+        for key, value in changes.items():
+            target = cfg
+            *path, last = key.split("/")
+            for p in path:
+                target = target[p]
+            target[last] = value
+        (d / "config.json").write_text(json.dumps(cfg))
+    return edit
+
+
 def lerobot_env(tmp: Path) -> dict:
     """The environment for LeRobot's Python: none of ours, Hugging Face offline, in `tmp`."""
     env = {k: v for k, v in os.environ.items()

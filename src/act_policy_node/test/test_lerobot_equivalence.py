@@ -24,14 +24,14 @@ from safetensors.torch import load_file, save_file
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-import policy_test_utils  # noqa: E402,F401  (puts the package on sys.path, 2 threads)
+import policy_test_utils  # noqa: E402,F401  (puts the package on sys.path, 1 thread)
 
 from act_policy_node.core.execution import ExecutionConfig  # noqa: E402
 from act_policy_node.core.lerobot_checkpoint import (  # noqa: E402
     LeRobotCheckpointError, is_lerobot_checkpoint, load_lerobot_checkpoint)
 from act_policy_node.core.lerobot_policy import LeRobotActPolicy  # noqa: E402
 
-from lerobot_cases import CASES, STEPS  # noqa: E402
+from lerobot_cases import CASES, STEPS, config_json_edit  # noqa: E402
 
 LEROBOT_PYTHON = os.environ.get("ACT_LEROBOT_PYTHON", "")
 TOL = 1e-5
@@ -122,19 +122,6 @@ def _broken(src: Path, dst: Path, edit):
     return dst
 
 
-def _config_edit(**changes):
-    def edit(d):
-        cfg = json.loads((d / "config.json").read_text())
-        for key, value in changes.items():
-            target = cfg
-            *path, last = key.split("/")
-            for p in path:
-                target = target[p]
-            target[last] = value
-        (d / "config.json").write_text(json.dumps(cfg))
-    return edit
-
-
 def _stat_edit(key, value):
     def edit(d):
         f = next(d.glob("policy_preprocessor_step_*_normalizer_processor.safetensors"))
@@ -152,11 +139,11 @@ def _weights_edit(d):
 
 @needs_lerobot
 @pytest.mark.parametrize("edit, message", [
-    (_config_edit(type="diffusion"), "policy type 'diffusion' is not supported"),
-    (_config_edit(**{"input_features/observation.state/shape": [6]}), "observation.state shape"),
-    (_config_edit(**{"output_features/action/shape": [7]}), "action shape"),
-    (_config_edit(dim_model=64), "has shape"),
-    (_config_edit(pre_norm=True), "pre_norm"),
+    (config_json_edit(type="diffusion"), "policy type 'diffusion' is not supported"),
+    (config_json_edit(**{"input_features/observation.state/shape": [6]}), "observation.state shape"),
+    (config_json_edit(**{"output_features/action/shape": [7]}), "action shape"),
+    (config_json_edit(dim_model=64), "has shape"),
+    (config_json_edit(pre_norm=True), "pre_norm"),
     (lambda d: (d / "policy_preprocessor.json").unlink(), "policy_preprocessor.json is missing"),
     (lambda d: (d / "policy_postprocessor.json").unlink(), "policy_postprocessor.json is missing"),
     (lambda d: next(d.glob("policy_preprocessor_step_*.safetensors")).unlink(),

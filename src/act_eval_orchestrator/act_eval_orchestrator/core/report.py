@@ -317,7 +317,8 @@ def build_results(experiment_dirs: Sequence, compare=None, confidence: float = 0
         result = summarize_experiment(folder, episodes, compare, confidence, warn)
         if result["task"] in per_task:
             raise ReportError(f"{folder}: a second experiment for task {result['task']} "
-                              f"({per_task[result['task']]['experiment']} is the first)")
+                              f"({per_task[result['task']]['experiment']} is the first); to compare "
+                              f"one task under several conditions use `act-eval conditions`")
         per_task[result["task"]] = result
     aggregate = None
     if len(per_task) > 1:
@@ -531,30 +532,37 @@ def _plot_wilson(ax, cell_intervals, arms, confidence_pct, np) -> None:
     ax.set_title("per seed", fontsize=9)
 
 
+def refuse_foreign_output(out_dir, files: Sequence[str], key: str, expected, what: str) -> None:
+    """Raise ReportError unless `out_dir` may take these outputs: `files[0]` (a JSON file)
+    absent with none of the other `files` present, or holding `key` == `expected`. `what`
+    names the outputs in the message ("results", "a conditions table")."""
+    out = pathlib.Path(out_dir)
+    json_path = out / files[0]
+    if os.path.lexists(json_path):
+        try:
+            old = json.loads(json_path.read_text(encoding="utf-8"))
+            old_value = old.get(key) if isinstance(old, dict) else None
+        except (OSError, ValueError):
+            old_value = None
+        if old_value == expected:
+            return
+        held = (f"{what} of {', '.join(map(str, old_value))}" if isinstance(old_value, list)
+                else f"a {files[0]} that is not readable as {what}")
+    elif any(os.path.lexists(out / name) for name in files[1:]):
+        held = f"{' / '.join(files[1:])} without a {files[0]}"
+    else:
+        return
+    raise ReportError(f"{out} holds {held}, not of {', '.join(map(str, expected))}; "
+                      f"choose another --out, or pass --force to overwrite them")
+
+
 def check_output_folder(results: Dict[str, Any], out_dir, force: bool = False) -> None:
     """Refuse (ReportError) to write `results` into a folder holding other results: its
     results.json must be of the same experiments (or absent, with no results.md / .png);
     `force` skips the check."""
-    out = pathlib.Path(out_dir)
-    if force:
-        return
-    json_path = out / "results.json"
-    if os.path.lexists(json_path):
-        try:
-            old = json.loads(json_path.read_text(encoding="utf-8"))
-            old_experiments = old.get("experiments") if isinstance(old, dict) else None
-        except (OSError, ValueError):
-            old_experiments = None
-        if old_experiments == results["experiments"]:
-            return
-        what = (f"results of {', '.join(map(str, old_experiments))}" if isinstance(old_experiments, list)
-                else "a results.json that is not a readable report")
-    elif any(os.path.lexists(out / name) for name in ("results.md", "results.png")):
-        what = "results.md / results.png without a results.json"
-    else:
-        return
-    raise ReportError(f"{out} holds {what}, not of {', '.join(results['experiments'])}; "
-                      f"choose another --out, or pass --force to overwrite them")
+    if not force:
+        refuse_foreign_output(out_dir, ("results.json", "results.md", "results.png"), "experiments",
+                              results["experiments"], "results")
 
 
 def write_report(results: Dict[str, Any], out_dir) -> Tuple[pathlib.Path, ...]:
