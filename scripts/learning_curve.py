@@ -78,7 +78,6 @@ def main(argv=None) -> int:
     from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
     from act_eval_orchestrator.core.pose_suite import load_pose_suite
     from act_eval_orchestrator.core.scoring import score_episode
-    from act_policy_node.core.checkpoint import checkpoint_sha256
     from act_policy_node.core.execution import ExecutionConfig
     from act_policy_node.core.inference import ActPolicy
     from act_sim_node.core.config import load_sim_config
@@ -117,7 +116,7 @@ def main(argv=None) -> int:
         point = {"label": label, "step": step, "successes": successes, "episodes": len(scores),
                  "wilson_95": [low, high],
                  "stage_reach_counts": [sum(s["stages_reached"][k] for s in scores) for k in range(4)],
-                 "val_criterion": val.get(step), "checkpoint_sha256": checkpoint_sha256(stem)}
+                 "val_criterion": val.get(step), "checkpoint_sha256": policy.sha256}
         points.append(point)
         tqdm.write(f"{label:>12} step {step:>6}: {successes}/{len(scores)} "
                    f"[{100 * low:.0f}, {100 * high:.0f}]%  stages {point['stage_reach_counts']}  "
@@ -152,8 +151,10 @@ def plot(record, path: pathlib.Path) -> pathlib.Path:
         err = [[y_i - 100 * p["wilson_95"][0] for y_i, p in zip(y, periodic, strict=True)],
                [100 * p["wilson_95"][1] - y_i for y_i, p in zip(y, periodic, strict=True)]]
         ax.errorbar(x, y, yerr=err, fmt="o-", capsize=3, label="periodic checkpoints")
-    for p, marker in ((p, {"best": "*", "final": "s"}.get(p["label"])) for p in record["points"]):
-        if marker:
+    markers = {"best": "*", "final": "s"}
+    for p in record["points"]:
+        if p["label"] in markers:
+            marker = markers[p["label"]]
             ax.plot([p["step"]], [100 * p["successes"] / p["episodes"]], marker, ms=11, label=p["label"])
     ax.set_xlabel("training step")
     ax.set_ylabel(f"success on {len(record['pose_indices'])} poses (%), Wilson 95%")

@@ -49,7 +49,7 @@ class Controller:
         self.executor.add_node(recorder)
         self.reset_client = recorder.create_client(Trigger, "reset")
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
-        #: The episode id of the sim's last answered reset (None: none yet, or since a restart).
+        #: The episode id of the sim's last answered reset (None: none yet).
         self.last_episode_id: Optional[int] = None
 
     def _call(self, client, request, timeout_s: float, try_s: float = 2.0):

@@ -101,7 +101,7 @@ def _checkpoint_sha256_of(path: str) -> str:
         files = sorted(str(f) for f in pathlib.Path(path).iterdir() if f.is_file())
     else:
         files = checkpoint_paths(path)
-    version = tuple((str(f), os.stat(f).st_size, os.stat(f).st_mtime_ns, os.stat(f).st_ino) for f in files)
+    version = tuple((str(f), st.st_size, st.st_mtime_ns, st.st_ino) for f, st in ((f, os.stat(f)) for f in files))
     return _checkpoint_sha256_cached(str(path), version)
 
 
@@ -167,11 +167,12 @@ class NodeManager:
         """Kill both (a dead or hung one and its partner, whose episode state is now stale);
         the next `use` starts fresh ones. Orphaned shared-memory files are removed.
 
-        `last_episode_id` is the largest episode id the killed sim announced (None: none
-        since it started). It may have reset once more without its answer arriving, so the
-        next sim starts 2 above it: a message of the killed episode that arrives late carries
-        an id no new episode has (a restarted sim counting from 0 again made a late step-0
-        command of the killed attempt land in the rerun's recording)."""
+        `last_episode_id` is the last episode id a sim announced (None: none yet; an id below
+        this sim's first one, from an earlier sim, is ignored by the max). The killed sim may
+        have reset once more without its answer arriving, so the next sim starts 2 above it:
+        a message of the killed episode that arrives late carries an id no new episode has
+        (a restarted sim counting from 0 again made a late step-0 command of the killed
+        attempt land in the rerun's recording)."""
         for proc in self.processes:
             proc.kill()
         used = self.first_episode_id if last_episode_id is None else max(last_episode_id, self.first_episode_id)
@@ -275,7 +276,6 @@ class CellRunner:
                 self.restarts += 1
                 if not isinstance(exc, IncompleteRecording):
                     nodes.restart(self.controller.last_episode_id)
-                    self.controller.last_episode_id = None
                 self.recorder.clear(episode_floor=nodes.first_episode_id)
         record = episode_record(self.cfg, self.suite, e, self.steps, data, self.sim_cfg, self.exp_hash,
                                 self.revision)
