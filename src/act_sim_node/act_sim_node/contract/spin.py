@@ -22,6 +22,7 @@ from typing import Callable, Tuple, Type
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.exceptions import ParameterException
 
 from .drops import DropLog
 
@@ -103,7 +104,7 @@ def spin_node(make_node: Callable, program: str, args=None,
         try:
             executor = make_executor()
             node = make_node()
-        except config_errors as exc:
+        except (*config_errors, ParameterException) as exc:   # e.g. -p name:=abc for an int
             print(f"{program}: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
             return 2
         executor.add_node(node)
