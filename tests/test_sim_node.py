@@ -1,5 +1,8 @@
 """The sim node in its own process, driven by this test process over real DDS."""
 import json
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -8,7 +11,7 @@ from act_sim_node.contract import messages as convert
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.constants import JOINT_NAMES
 from act_sim_node.core.sim import AlohaSim
-from nodeproc import wait_for
+from nodeproc import ROOT, wait_for
 from act_sim_node.client import SimClient
 
 H, W, STEPS = 24, 32, 25
@@ -117,3 +120,19 @@ def test_late_subscriber_gets_the_current_observation_and_episode_end_is_enforce
         assert wait_for(lambda: ("top", 0, STEPS) in late.images, 5, late.spin)
     finally:
         late.close()
+
+
+@pytest.mark.parametrize("param, value, cause", [
+    ("pose_seed", "abc", r"pose_seed"),            # a string where an integer belongs (rclpy refuses)
+    ("image_height_px", "-5", r"image_height_px"),  # the right type, out of range (our config refuses)
+])
+def test_a_bad_node_parameter_stops_the_node_with_one_line(param, value, cause):
+    """`ros2 run act_sim_node sim -p pose_seed:=abc`: exit 2 and one line naming the parameter,
+    as for any other configuration error, not a traceback."""
+    out = subprocess.run([sys.executable, str(ROOT / "scripts/bin/ros2"), "run", "act_sim_node", "sim",
+                          "--ros-args", "-p", f"{param}:={value}"],
+                         capture_output=True, text=True, timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert len(lines) == 1 and re.search(cause, lines[0]), out.stderr
+    assert "Traceback" not in out.stdout + out.stderr
