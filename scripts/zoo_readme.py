@@ -3,17 +3,21 @@
 
     python scripts/zoo_readme.py [--zoo zoo] [--results bags/encoder_ablation_cpu/results.json]
 
-One row per checkpoint zoo/<name>/best: variant, training seed, the step the best-validation
-checkpoint came from out of the steps trained, its validation L1 and KL (nats), parameter
-count, file size, sha256 (weights + sidecar, as the harness records it) and the code revision
-that trained it; then the commands that reproduce each one (from the sidecar's export block).
+One row per checkpoint zoo/<name>/best (the best-validation one) and zoo/<name>/final (the
+last step), for every task: variant, training seed, the step it came from out of the steps
+trained, its validation L1 and KL (nats), parameter count, file size, the harness's sha256
+(weights + sidecar, as every episode records it) and the code revision that trained it; the
+full sha256 of each weights file (what a re-trained export must match bit for bit), the zoo's
+size on disk, and the commands that reproduce each one (from the sidecar's export block).
 With --results, the per-arm/per-seed success rates of an `act-eval run` on the zoo are added.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import pathlib
+import shlex
 import sys
 
 from act_eval_orchestrator.core.report import incomplete_note, per_seed_points, signed_points
@@ -22,24 +26,53 @@ from act_policy_node.core.checkpoint import checkpoint_sha256  # the harness's i
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
+SELECTIONS = ("best", "final")   # the stems act-policy export writes into zoo/<name>/
+
+
+def _task(prov: dict, reproduce: list) -> str | None:
+    """The task a checkpoint was trained for: its provenance (recorded since issue 15), else
+    the --task of the demonstrations command that reproduces it."""
+    if prov.get("task"):
+        return prov["task"]
+    for command in reproduce:
+        words = shlex.split(command)
+        if words[:2] == ["act-sim", "demos"] and "--task" in words[:-1]:
+            return words[words.index("--task") + 1]
+    return None
+
+
+def _file_sha256(path: pathlib.Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def rows(zoo: pathlib.Path) -> list[dict]:
     out = []
-    for sidecar in sorted(zoo.glob("*/best.json")):
+    for sidecar in sorted(p for which in SELECTIONS for p in zoo.glob(f"*/{which}.json")):
         meta = json.loads(sidecar.read_text())
         prov, cfg, export = meta["provenance"], meta["config"], meta.get("export", {})
         val = prov.get("losses", {}).get("val", {})
         stem = sidecar.with_suffix("")
+        weights = stem.with_suffix(".safetensors")
+        reproduce = export.get("reproduce", [])
         out.append({
-            "name": sidecar.parent.name, "variant": meta["variant"], "seed": prov.get("seed"),
+            "name": sidecar.parent.name, "selection": stem.name, "variant": meta["variant"],
+            "task": _task(prov, reproduce), "seed": prov.get("seed"),
             "best_step": prov.get("step"), "steps": cfg.get("steps"),
             "val_l1": val.get("l1"), "val_kl": val.get("kl"),
             "parameters": meta.get("parameters"),
-            "mib": stem.with_suffix(".safetensors").stat().st_size / 2 ** 20,
+            "bytes": weights.stat().st_size + sidecar.stat().st_size,
+            "mib": weights.stat().st_size / 2 ** 20,
             "dtype": export.get("weights_dtype", "float32"),
-            "sha256": checkpoint_sha256(stem), "code_revision": prov.get("code_revision"),
+            "sha256": checkpoint_sha256(stem), "weights_sha256": _file_sha256(weights),
+            "code_revision": prov.get("code_revision"),
             "dataset_hash": prov.get("dataset_hash"),
-            "reproduce": export.get("reproduce", []), "path": stem.relative_to(ROOT)
+            "reproduce": reproduce, "path": stem.relative_to(ROOT)
             if stem.is_relative_to(ROOT) else stem})
+    out.sort(key=lambda r: (r["task"] or "", r["name"], SELECTIONS.index(r["selection"])))
     return out
 
 
@@ -94,28 +127,40 @@ def main(argv=None) -> int:
     zoo = pathlib.Path(args.zoo)
     table = rows(zoo)
     if not table:
-        print(f"zoo_readme: no */best.json under {zoo}", file=sys.stderr)
+        print(f"zoo_readme: no */best.json or */final.json under {zoo}", file=sys.stderr)
         return 2
     lines = [
         "# Model zoo: ACT with and without its CVAE encoder (cpu preset)", "",
-        "Written by `python scripts/zoo_readme.py` from the checkpoints' sidecars. Each "
-        "checkpoint is the best-validation one of its run (the original's policy_best.ckpt), "
-        "trained by `scripts/train_zoo.sh` on 50 scripted Transfer Cube demonstrations "
-        "(`act-sim demos --seed 0`, 120x160 top camera) and exported with its parameters "
-        "stored as bf16 (`act-policy export`; BatchNorm statistics exact; loaded back as "
-        "float32). The harness records each file's sha256 in every episode it evaluates.", "",
-        "| checkpoint | variant | seed | best step / trained | val L1 | val KL (nats) "
+        "Written by `python scripts/zoo_readme.py` from the checkpoints' sidecars. Each run "
+        "was trained by `scripts/train_zoo.sh` on 50 scripted demonstrations of its task "
+        "(`act-sim demos --seed 0`, 120x160 top camera); `best` is its best-validation "
+        "checkpoint (the original's policy_best.ckpt), `final` the weights of its last step. "
+        "Each was exported with its parameters stored as bf16 (`act-policy export`; BatchNorm "
+        "statistics exact; loaded back as float32). The harness records each checkpoint's "
+        "sha256 (weights + sidecar) in every episode it evaluates.", "",
+        "| checkpoint | task | variant | seed | step / trained | val L1 | val KL (nats) "
         "| parameters | MiB | sha256 | code revision |",
-        "|---|---|---|---|---|---|---|---|---|---|"]
+        "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         lines.append(
-            f"| `{r['path']}` | {r['variant']} | {r['seed']} | {r['best_step']} / {r['steps']} "
+            f"| `{r['path']}` | {r['task'] or '-'} | {r['variant']} | {r['seed']} "
+            f"| {r['best_step']} / {r['steps']} "
             f"| {fmt(r['val_l1'], '.4f')} | {fmt(r['val_kl'], '.4f')} "
             f"| {r['parameters'] / 1e6:.2f} M | {r['mib']:.1f} ({r['dtype']}) "
             f"| `{r['sha256'][:12]}` | `{str(r['code_revision'])[:12]}` |")
     datasets = sorted({r["dataset_hash"] for r in table if r["dataset_hash"]})
-    lines += ["", f"Training data content hash: {', '.join(f'`{d}`' for d in datasets)}.", "",
-              "## Reproduce", ""]
+    total = sum(r["bytes"] for r in table)
+    lines += ["", f"Training data content hashes: {', '.join(f'`{d}`' for d in datasets)}.", "",
+              f"Size: {len(table)} checkpoints, {total / 2 ** 20:.1f} MiB of weights and "
+              "sidecars in the repository.", "",
+              "## Bit-for-bit check of a re-trained checkpoint", "",
+              "Training is deterministic per seed on one machine and stack (CPU, the pinned "
+              "torch); the sidecar records the code revision, so a re-trained checkpoint's "
+              "harness sha256 differs, but its weights file must not. After the commands below, "
+              "`sha256sum zoo/<name>/<best|final>.safetensors` must print:", "",
+              "| weights file | sha256 |", "|---|---|"]
+    lines += [f"| `{r['path']}.safetensors` | `{r['weights_sha256']}` |" for r in table]
+    lines += ["", "## Reproduce", ""]
     for r in table:
         lines += [f"`{r['path']}`:", "```bash", *r["reproduce"], "```"]
     lines.append("")

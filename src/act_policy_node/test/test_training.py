@@ -44,7 +44,7 @@ def test_run_writes_checkpoints_and_best_by_the_paper_criterion(tiny_data, tmp_p
     assert summary["best_val"] == pytest.approx(min(crit))
     best = load_checkpoint(tmp_path / "run/best")
     prov = best.meta["provenance"]
-    assert prov["dataset_hash"] == "ab" * 32 and prov["seed"] == cfg.seed
+    assert prov["dataset_hash"] == "ab" * 32 and prov["seed"] == cfg.seed and prov["task"] == "test"
     assert prov["step"] == [h["step"] for h in hist][crit.index(min(crit))]
     assert prov["split"]["val_episodes"] and "code_revision" in prov
 

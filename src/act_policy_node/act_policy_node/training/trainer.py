@@ -28,7 +28,7 @@ from ..core import checkpoint as ckpt
 from ..core.config import RESUMABLE_FIELDS, PolicyConfig
 from ..core.model import ACT, count_parameters, loss_terms
 from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, dataset_hash,
-                      fixed_items, materialize, split_episodes)
+                      fixed_items, materialize, read_manifest, split_episodes)
 
 SAMPLE_SEED_OFFSET = 7919  # latent-sampling generator seed = seed + this (distinct stream)
 
@@ -76,6 +76,10 @@ class Trainer:
         self.norm = self.store.norm_stats()
         self.dataset = ChunkDataset(self.store, self.norm, cfg)
         self.data_hash = dataset_hash(data_dir)
+        # The task the demonstrations show, as their manifest names it (None for a folder
+        # without one): recorded so that a checkpoint says which task it was trained for.
+        task = (read_manifest(data_dir) or {}).get("task")
+        self.data_task = task if isinstance(task, str) else None
         self.train_ids, self.val_ids = split_episodes(len(self.store), cfg.split,
                                                       cfg.split_seed, cfg.train_fraction)
         self.resuming = ckpt.train_state_exists(self.out_dir / "last")
@@ -130,6 +134,7 @@ class Trainer:
 
     def _provenance(self, extra: dict | None = None) -> dict:
         return {"dataset_hash": self.data_hash, "data_dir": str(self.data_dir),
+                "task": self.data_task,
                 "seed": self.cfg.seed, "step": self.step,
                 "losses": {"train": self.last_train, "val": self.last_val},
                 "best_val": self.best_val, "code_revision": self.code_revisions[-1],
