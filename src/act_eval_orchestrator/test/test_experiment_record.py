@@ -1,6 +1,7 @@
 """experiment.json: one writer, one check, one reader; the hash and the file of every
 checked-in experiment config stay byte-identical to the ones recorded before the refactor
-(test/fixtures/experiment_records.json, computed from the code at 3330c6a)."""
+(test/fixtures/experiment_records.json, computed from the code at 3330c6a; the two Insertion
+ablation configs, added later, from the code at fdcdc45)."""
 import json
 import pathlib
 

@@ -7,6 +7,7 @@ from scipy import stats as scipy_stats
 
 from act_eval_orchestrator.cli import main
 from act_eval_orchestrator.core import stats
+from act_eval_orchestrator.core.episode_stats import format_points
 from orchestrator_test_utils import write_episode, write_yaml
 
 SUCCESS = [0, 1, 2, 3, 4]
@@ -180,3 +181,10 @@ def test_report_recomputes_the_sequential_block_and_survives_a_bad_record(tmp_pa
 
 
 OUTCOMES_COPY = {arm: dict(by_seed) for arm, by_seed in OUTCOMES.items()}
+
+
+def test_points_are_printed_signed_and_never_as_minus_zero():
+    """A GEE estimate of -1e-17 (two arms with equal success) read "-0.0" in the report."""
+    assert format_points(-1e-17) == "+0.0" and format_points(-0.0004) == "+0.0"
+    assert format_points(0.0733) == "+7.3" and format_points(-0.06) == "-6.0"
+    assert format_points(0.8333, signed=False) == "83.3" and format_points(None) == "-"

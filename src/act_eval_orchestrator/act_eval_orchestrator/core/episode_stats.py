@@ -86,15 +86,20 @@ def episode_statistics(cells, compare, difference, confidence: float = 0.95) -> 
             "paired": paired_block(cells, compare, difference, confidence)}
 
 
-def _pp(value: Optional[float]) -> str:
-    return "-" if value is None else f"{100 * value:+.1f}"
+def format_points(value: Optional[float], signed: bool = True) -> str:
+    """A fraction as percentage points with one decimal ("+7.3", or "83.3" unsigned); "-" for
+    None. A value that rounds to zero prints as "+0.0", never "-0.0"."""
+    if value is None:
+        return "-"
+    points = round(100 * value, 1) + 0.0        # + 0.0 turns -0.0 into 0.0
+    return f"{points:+.1f}" if signed else f"{points:.1f}"
 
 
 def _ci(ci: Optional[Sequence[float]], signed: bool = True) -> str:
     if ci is None:
         return "-"
     if signed:
-        return f"[{_pp(ci[0])}, {_pp(ci[1])}]"
+        return f"[{format_points(ci[0])}, {format_points(ci[1])}]"
     return f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
 
 
@@ -119,12 +124,12 @@ def paired_markdown(tasks: Mapping[str, Dict[str, Any]], titles: Mapping[str, st
         for seed, t in block["per_seed"].items():
             lines.append(f"| {title} | {seed} | {t['shared_poses']} | {t['both']} | "
                          f"{t['a_only']} | {t['b_only']} | {t['neither']} | "
-                         f"{_pp(t['difference'])} | {_p(t['mcnemar_p'])} |")
+                         f"{format_points(t['difference'])} | {_p(t['mcnemar_p'])} |")
         lines.append(f"| {title} | all | {block['n_pairs']} | "
                      f"{sum(t['both'] for t in block['per_seed'].values())} | "
                      f"{block['a_only']} | {block['b_only']} | "
                      f"{sum(t['neither'] for t in block['per_seed'].values())} | "
-                     f"{_pp(block['mean'])} | {_p(block['pooled_mcnemar_p'])} (pooled) |")
+                     f"{format_points(block['mean'])} | {_p(block['pooled_mcnemar_p'])} (pooled) |")
     lines += ["", f"Mean difference, percentage points, {conf}% intervals. **Primary: "
               f"{INTERVAL_TITLES[PRIMARY]}**: {PRIMARY_REASON}.", "",
               "| Task | Interval | Estimate | CI | Treats as random |", "|:--|:--|--:|--:|:--|"]
@@ -134,7 +139,7 @@ def paired_markdown(tasks: Mapping[str, Dict[str, Any]], titles: Mapping[str, st
             if row["method"] == "cluster_bootstrap":
                 boot = block["cluster_bootstrap"]
                 name += f", {boot['n_resamples']} resamples, rng seed {boot['rng_seed']}"
-            lines.append(f"| {title} | {name} | {_pp(row['estimate'])} | {_ci(row['ci'])} | "
+            lines.append(f"| {title} | {name} | {format_points(row['estimate'])} | {_ci(row['ci'])} | "
                          f"{row['random']} |")
     notes = [(title, n) for title, block in blocks for n in block["notes"]]
     if notes:

@@ -338,9 +338,7 @@ def build_results(experiment_dirs: Sequence, compare=None, confidence: float = 0
 
 
 def _pct(value: Optional[float], signed: bool = False) -> str:
-    if value is None:
-        return "-"
-    return f"{100 * value:+.1f}" if signed else f"{100 * value:.1f}"
+    return episode_stats.format_points(value, signed)
 
 
 def per_seed_points(diff: Dict[str, Any]) -> str:
