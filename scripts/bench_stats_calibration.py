@@ -34,6 +34,7 @@ from scipy import optimize, special
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src/act_eval_orchestrator"))
 from act_eval_orchestrator.core import paired, stats  # noqa: E402
+from act_eval_orchestrator.core.episode_stats import format_points  # noqa: E402
 
 SIGMA_POSE = 3.0        # logit SD of pose difficulty (outcomes mostly set by the pose)
 BASELINE = 0.8          # arm B's mean success rate
@@ -179,8 +180,8 @@ def real_bags(dirs):
                     print(f"  {k:<20} -")
                     continue
                 ratio = (ci[1] - ci[0]) / (t_ci[1] - t_ci[0]) if t_ci and t_ci[1] > t_ci[0] else None
-                print(f"  {k:<20} {100 * row['estimate']:+.1f} [{100 * ci[0]:+.1f}, "
-                      f"{100 * ci[1]:+.1f}], width {100 * (ci[1] - ci[0]):.1f} points"
+                print(f"  {k:<20} {format_points(row['estimate'])} [{format_points(ci[0])}, "
+                      f"{format_points(ci[1])}], width {100 * (ci[1] - ci[0]):.1f} points"
                       + (f" = {ratio:.2f} x t" if ratio is not None else ""))
 
 
