@@ -9,7 +9,13 @@ is started once (its start-up time is printed on its own), then each configurati
 same scripted Transfer Cube experiment into a fresh bags folder, node start-up included (every
 run starts its own sim/policy pairs, as bench_workers.py). With --repeats R the four
 configurations are interleaved R times and the median is reported. The overhead of Ray is
-(local episodes/min - Ray episodes/min) / local at equal parallelism. The load average before
+(local episodes/min - Ray episodes/min) / local at equal parallelism.
+
+That cluster puts three hosts' Ray daemons (GCS, 3 raylets and their agents) on one machine,
+where a real host runs one raylet. So the script also prints what Ray's own processes cost
+while idle (CPU seconds per second, from /proc, over --idle-s) for that cluster and for a
+single-node Ray of 2 CPUs (one host's share), and then runs `--ray --actors 2` once more on
+the single node: the overhead that one host of a real cluster pays. The load average before
 and after is printed: on a shared machine the figures move with it.
 """
 import argparse
@@ -43,6 +49,29 @@ def timed_run(args) -> float:
     return time.perf_counter() - started
 
 
+def _cpu_seconds(pids) -> float:
+    """utime + stime of the live processes `pids`, seconds (from /proc/<pid>/stat)."""
+    total, tick = 0, os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        try:
+            fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])
+    return total / tick
+
+
+def idle_daemon_load(seconds: float) -> float:
+    """CPU seconds per second that this process's descendants (the Ray cluster it started; no
+    run is going on) use over `seconds`: 1.0 = one core busy."""
+    from act_eval_orchestrator.ray_cluster import _descendants
+
+    pids = _descendants(os.getpid())
+    before = _cpu_seconds(pids)
+    time.sleep(seconds)
+    return (_cpu_seconds(pids) - before) / seconds
+
+
 def commit_cost(bag_dir: pathlib.Path, tmp: pathlib.Path, repeats: int = 3):
     """(median seconds, MiB) the driver spends committing one such episode (write_episode_bag of
     the messages and record an actor returns): the driver's serial work per episode."""
@@ -67,6 +96,8 @@ def main() -> int:
     parser.add_argument("--poses", type=int, default=6)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--idle-s", type=float, default=30.0,
+                        help="seconds over which the idle Ray daemons' CPU use is measured")
     args = parser.parse_args()
     from act_eval_orchestrator.ray_cluster import start_cluster
 
@@ -77,6 +108,8 @@ def main() -> int:
     cluster = start_cluster(worker_nodes=2, object_store_mb=100)
     try:
         print(f"  Ray cluster start-up (head + 2 worker nodes): {time.perf_counter() - started:.1f} s", flush=True)
+        idle_three = idle_daemon_load(args.idle_s)
+        print(f"  its Ray processes while idle: {idle_three:.3f} CPU-s/s over {args.idle_s:.0f} s", flush=True)
         configs = [("local --workers 1", ["--workers", 1]),
                    ("ray --actors 1", ["--ray", cluster.address, "--actors", 1]),
                    ("local --workers 2", ["--workers", 2]),
@@ -91,12 +124,28 @@ def main() -> int:
                       f"(repeat {r + 1}, node start-up included)", flush=True)
     finally:
         cluster.shutdown()
+    single = start_cluster(worker_nodes=0, object_store_mb=100, head_cpus=2)
+    try:
+        idle_one = idle_daemon_load(args.idle_s)
+        print(f"  single-node Ray (2 CPUs) while idle: {idle_one:.3f} CPU-s/s", flush=True)
+        label = "ray 1-node --actors 2"
+        walls[label] = []
+        for r in range(args.repeats):
+            wall = timed_run([experiment(tmp, f"s{r}", args.poses, args.steps), "--bags", tmp / "bags",
+                              "--ray", single.address, "--actors", 2])
+            walls[label].append(wall)
+            print(f"  {label:18s} {wall:6.1f} s wall, {60 * args.poses / wall:5.1f} episodes/min "
+                  f"(repeat {r + 1}, after the runs above)", flush=True)
+    finally:
+        single.shutdown()
     rate = {label: 60 * args.poses / statistics.median(w) for label, w in walls.items()}
     print("median episodes/min: " + ", ".join(f"{k} {v:.1f}" for k, v in rate.items()))
-    for n in (1, 2):
-        local, ray = rate[f"local --workers {n}"], rate[f"ray --actors {n}"]
-        print(f"  overhead of Ray at parallelism {n}: {100 * (local - ray) / local:+.1f}% "
+    for n, ray_label in ((1, "ray --actors 1"), (2, "ray --actors 2"), (2, "ray 1-node --actors 2")):
+        local, ray = rate[f"local --workers {n}"], rate[ray_label]
+        print(f"  overhead of {ray_label} at parallelism {n}: {100 * (local - ray) / local:+.1f}% "
               f"({ray:.1f} vs {local:.1f} episodes/min)")
+    print(f"  Ray's idle daemons: {idle_three:.3f} CPU-s/s as 3 nodes on this host, {idle_one:.3f} as one "
+          f"node ({100 * idle_one / (os.cpu_count() or 1):.1f}% of this host's {os.cpu_count()} CPUs)")
     seconds, mib = commit_cost(next((tmp / "bags").glob(f"b0_{len(configs) - 1}/scripted/seed0/pose*")), tmp)
     print(f"driver commit of one episode ({mib:.2f} MiB of messages): {1000 * seconds:.0f} ms")
     print(f"load average after: {' '.join(f'{v:.1f}' for v in os.getloadavg())}")

@@ -32,10 +32,12 @@ def _descendants(pid: int) -> list:
     return out
 
 
-def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int = OBJECT_STORE_MB) -> Cluster:
-    """Head with 0 CPUs (the driver's node) + `worker_nodes` nodes of 1 CPU. Ray gives a new
-    node a fixed 30 s to register, which a heavily loaded 2-core machine can miss: then the
-    Ray processes this attempt started are killed (by pid) and it is tried again."""
+def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int = OBJECT_STORE_MB,
+                  head_cpus: int = 0) -> Cluster:
+    """Head with `head_cpus` CPUs (0: only the driver's node) + `worker_nodes` nodes of 1 CPU
+    (worker_nodes=0, head_cpus=N: one host's single-node Ray). Ray gives a new node a fixed
+    30 s to register, which a heavily loaded 2-core machine can miss: then the Ray processes
+    this attempt started are killed (by pid) and it is tried again."""
     os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")   # the raylet's own wait
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     store = object_store_mb * 2 ** 20
@@ -43,7 +45,7 @@ def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int
         before = set(_descendants(os.getpid()))
         c = None
         try:
-            c = Cluster(initialize_head=True, head_node_args={"num_cpus": 0, "object_store_memory": store,
+            c = Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "object_store_memory": store,
                                                               "include_dashboard": False})
             for _ in range(worker_nodes):
                 c.add_node(num_cpus=1, object_store_memory=store)
