@@ -69,16 +69,33 @@ def _cmd_conditions(args) -> int:
 
 
 def _cmd_audit(args) -> int:
-    from .core.audit import audit_experiment
+    from tqdm import tqdm
 
+    from .core.audit import audit_experiment, episode_folders
+    from .core.experiment_record import load_experiment_record
+
+    load_experiment_record(pathlib.Path(args.dir))   # a folder that is none: its one line, no bar
     printed = set()
+    # A bar over the bags on stderr (a 300-bag audit re-simulates for 15+ minutes); the
+    # problems and the summary go to stdout as before.
+    bar = tqdm(total=len(episode_folders(pathlib.Path(args.dir))), unit="bag", desc="audit",
+               disable=args.quiet, file=sys.stderr, dynamic_ncols=True)
 
     def show(problem) -> None:
+        bar.clear()
         print(f"{problem.kind:<10} {problem.bag}: {problem.message}", flush=True)
+        bar.refresh()
         printed.add(id(problem))
 
-    report = audit_experiment(args.dir, repolicy=args.repolicy, seeds=args.seed,
-                              progress=lambda folder, problems: [show(p) for p in problems])
+    def after_bag(folder, problems) -> None:
+        for problem in problems:
+            show(problem)
+        bar.update(1)
+
+    try:
+        report = audit_experiment(args.dir, repolicy=args.repolicy, seeds=args.seed, progress=after_bag)
+    finally:
+        bar.close()
     for problem in report.problems:   # experiment-level findings: grid, duplicates, hash
         if id(problem) not in printed:
             show(problem)
@@ -192,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     audit.add_argument("--seed", action="append", type=int, default=None,
                        help="require the grid of these training seeds only (repeatable; "
                             "for an experiment run seed by seed)")
+    audit.add_argument("--quiet", action="store_true", help="no progress bar")
     audit.set_defaults(handler=_cmd_audit)
 
     replay = sub.add_parser("replay", help="render an episode bag to video or republish it")

@@ -9,7 +9,7 @@ from torch.utils.data import default_collate
 
 from act_policy_node.core.checkpoint import load_checkpoint
 from act_policy_node.training.dataset import BatchPlan
-from act_policy_node.training.trainer import Trainer
+from act_policy_node.training.trainer import Trainer, host_cpu
 
 
 def _weights(path):
@@ -47,6 +47,7 @@ def test_run_writes_checkpoints_and_best_by_the_paper_criterion(tiny_data, tmp_p
     assert prov["dataset_hash"] == "ab" * 32 and prov["seed"] == cfg.seed and prov["task"] == "test"
     assert prov["step"] == [h["step"] for h in hist][crit.index(min(crit))]
     assert prov["split"]["val_episodes"] and "code_revision" in prov
+    assert len(prov["host_cpus"]) == 1 and "torch_cpu_capability" in prov["host_cpus"][0]
 
 
 @pytest.mark.parametrize("variant", ["encoder", "noise"])
@@ -101,3 +102,12 @@ def test_a_dirty_checkout_is_recorded_with_the_one_spelling(tmp_path, monkeypatc
     assert re.fullmatch(r"[0-9a-f]{40}", clean)
     (repo / "f.txt").write_text("b")
     assert code_revision() == clean + "-dirty"
+
+
+def test_host_cpu_reads_native_bf16_from_the_cpu_flags():
+    amx = "processor\t: 0\nmodel name\t: Xeon A\nflags\t\t: fpu avx2 avx512f amx_bf16 amx_tile\n"
+    plain = "processor\t: 0\nmodel name\t: Xeon B\nflags\t\t: fpu avx2 avx512f avx512bw\n"
+    assert host_cpu(amx)["native_bf16"] is True and host_cpu(amx)["model"] == "Xeon A"
+    assert host_cpu(plain)["native_bf16"] is False
+    assert host_cpu("")["native_bf16"] is None and host_cpu("")["model"] is None
+    assert host_cpu()["torch_cpu_capability"]        # this machine: read from /proc/cpuinfo

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import time
 from collections import deque
 from pathlib import Path
@@ -29,6 +30,28 @@ from ..core.config import RESUMABLE_FIELDS, PolicyConfig
 from ..core.model import ACT, count_parameters, loss_terms
 from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, dataset_hash,
                       fixed_items, materialize, read_manifest, split_episodes)
+
+def host_cpu(cpuinfo: str | None = None) -> dict:
+    """The CPU that trains: its model name, whether it computes bf16 natively (AMX or
+    AVX512-BF16 in /proc/cpuinfo's flags; None where that file is missing or unreadable), and
+    torch's CPU capability. bf16 autocast results, and its speed, depend on this: a run is
+    reproducible bit for bit on the same kind of CPU (docs/results/policy_train_step_time.md)."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    model, flags = None, None
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name" and model is None:
+            model = value.strip()
+        elif key.strip() == "flags" and flags is None:
+            flags = set(value.split())
+    native = None if flags is None else bool(flags & {"amx_bf16", "avx512_bf16"})
+    return {"model": model, "native_bf16": native,
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
+
 
 SAMPLE_SEED_OFFSET = 7919  # latent-sampling generator seed = seed + this (distinct stream)
 
@@ -104,11 +127,16 @@ class Trainer:
         # The code that trains: taken once when this process starts (later edits to the
         # checkout must not relabel its checkpoints); a resumed run lists each session's.
         self.code_revisions: list[str] = []
+        # Likewise the CPU (or GPU) of each session that trained it (host_cpu()).
+        self.host_cpus: list[dict] = []
         self.last_train: dict = {}
         self.last_val: dict = {}
         if self.resuming:
             self._resume()
         self.code_revisions.append(ckpt.code_revision())
+        self.host_cpus.append(host_cpu() if self.device.type == "cpu" else
+                              {"model": torch.cuda.get_device_name(self.device)
+                               if self.device.type == "cuda" else str(self.device)})
 
     # ------------------------------------------------------------------ state
     def _rng_state(self) -> dict:
@@ -127,6 +155,7 @@ class Trainer:
         self.last_val = scalars.get("last_val", {})
         self.last_train = scalars.get("last_train", {})
         self.code_revisions = list(scalars.get("code_revisions", []))
+        self.host_cpus = list(scalars.get("host_cpus", []))
         torch.set_rng_state(rng["torch_cpu"])
         self.sample_gen.set_state(rng["sample"].to(self.sample_gen.get_state().device))
         if "torch_cuda" in rng and self.device.type == "cuda":
@@ -138,7 +167,7 @@ class Trainer:
                 "seed": self.cfg.seed, "step": self.step,
                 "losses": {"train": self.last_train, "val": self.last_val},
                 "best_val": self.best_val, "code_revision": self.code_revisions[-1],
-                "code_revisions": self.code_revisions,
+                "code_revisions": self.code_revisions, "host_cpus": self.host_cpus,
                 "torch_version": torch.__version__,
                 "split": {"mode": self.cfg.split, "train_episodes": self.train_ids,
                           "val_episodes": self.val_ids}, **(extra or {})}
@@ -152,7 +181,8 @@ class Trainer:
             ckpt.save_train_state(self.out_dir / stem, self.optimizer,
                                   {"step": self.step, "best_val": self.best_val,
                                    "last_val": self.last_val, "last_train": self.last_train,
-                                   "code_revisions": self.code_revisions},
+                                   "code_revisions": self.code_revisions,
+                                   "host_cpus": self.host_cpus},
                                   self._rng_state())
 
     # ------------------------------------------------------------------ loops
@@ -227,6 +257,11 @@ class Trainer:
         times: deque = deque(maxlen=20)
         t_start = time.perf_counter()
         start_step = self.step
+        if cfg.bf16_autocast and self.device.type == "cpu" and self.host_cpus[-1].get("native_bf16") is False:
+            print(f"act-policy train: note: bf16 autocast on a CPU without native bf16 "
+                  f"({self.host_cpus[-1]['model']}: no amx_bf16 / avx512_bf16): steps run about 2x "
+                  f"slower than float32 here, and the results differ from an AMX machine's in "
+                  f"the last bits (docs/results/policy_train_step_time.md)", file=sys.stderr)
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not self.progress,
                    desc=f"train {cfg.variant}", dynamic_ncols=True)
         try:
