@@ -154,10 +154,13 @@ def main(argv=None) -> int:
               f"Size: {len(table)} checkpoints, {total / 2 ** 20:.1f} MiB of weights and "
               "sidecars in the repository.", "",
               "## Bit-for-bit check of a re-trained checkpoint", "",
-              "Training is deterministic per seed on one machine and stack (CPU, the pinned "
-              "torch); the sidecar records the code revision, so a re-trained checkpoint's "
-              "harness sha256 differs, but its weights file must not. After the commands below, "
-              "`sha256sum zoo/<name>/<best|final>.safetensors` must print:", "",
+              "Training is deterministic per seed on one kind of machine and stack (the pinned "
+              "torch; on a CPU, one with the same bf16 support: the zoo's CPU had AMX, and "
+              "emulated bf16 is 6x slower and need not round alike, see "
+              "docs/results/policy_train_step_time.md). The sidecar records the code revision, "
+              "so a re-trained checkpoint's harness sha256 differs, but its weights file must "
+              "not. After the commands below, `sha256sum zoo/<name>/<best|final>.safetensors` "
+              "must print:", "",
               "| weights file | sha256 |", "|---|---|"]
     lines += [f"| `{r['path']}.safetensors` | `{r['weights_sha256']}` |" for r in table]
     lines += ["", "## Reproduce", ""]

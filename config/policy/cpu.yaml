@@ -34,7 +34,7 @@ lr: 1.0e-4                   # the original's 1e-5 assumes a pretrained backbone
 lr_backbone: 1.0e-4
 weight_decay: 1.0e-4
 batch_size: 8
-bf16_autocast: true          # this CPU has AMX/bf16: ~30% faster steps
+bf16_autocast: true          # on a CPU with AMX: ~30% faster steps; without native bf16 2.2x slower (docs/results/policy_train_step_time.md)
 channels_last: true
 
 # Data and schedule
