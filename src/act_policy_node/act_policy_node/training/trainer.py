@@ -31,6 +31,7 @@ from ..core.model import ACT, count_parameters, loss_terms
 from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, dataset_hash,
                       fixed_items, materialize, read_manifest, split_episodes)
 
+
 def host_cpu(cpuinfo: str | None = None) -> dict:
     """The CPU that trains: its model name, whether it computes bf16 natively (AMX or
     AVX512-BF16 in /proc/cpuinfo's flags; None where that file is missing or unreadable), and
@@ -260,8 +261,8 @@ class Trainer:
         if cfg.bf16_autocast and self.device.type == "cpu" and self.host_cpus[-1].get("native_bf16") is False:
             print(f"act-policy train: note: bf16 autocast on a CPU without native bf16 "
                   f"({self.host_cpus[-1]['model']}: no amx_bf16 / avx512_bf16): steps run about 2x "
-                  f"slower than float32 here, and the results differ from an AMX machine's in "
-                  f"the last bits (docs/results/policy_train_step_time.md)", file=sys.stderr)
+                  f"slower than float32 here, and the results may differ from an AMX machine's "
+                  f"in the last bits (docs/results/policy_train_step_time.md)", file=sys.stderr)
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not self.progress,
                    desc=f"train {cfg.variant}", dynamic_ncols=True)
         try:
