@@ -30,7 +30,7 @@ from .core.policy_kinds import policy_kind
 from .core.scoring import score_episode
 from .episode import (FIRST_STEP_TIMEOUT_S, HANG_TIMEOUT_S, MAX_EPISODE_ATTEMPTS, Controller,
                       EpisodeFailed, IncompleteRecording, run_episode)
-from .launch import DomainLock, NodeProcess, claim_ros_domain
+from .launch import DomainLock, NodeProcess, claim_ros_domain, remove_orphaned_shm
 from .recorder import EpisodeRecorder
 
 
@@ -131,6 +131,10 @@ class NodeManager:
         #: True until a node started last has served one whole episode: its first step may
         #: include checkpoint loading, so it gets FIRST_STEP_TIMEOUT_S instead of HANG_TIMEOUT_S.
         self.fresh = True
+        #: Fast DDS files every node process of this run mapped (NodeProcess.remember_shm):
+        #: those of a killed node that a live process still mapped when it died (this
+        #: process's recorder reads from them) are left then, and removed at close.
+        self.remembered_shm: set = set()
 
     @property
     def processes(self) -> List[NodeProcess]:
@@ -174,6 +178,7 @@ class NodeManager:
         (a restarted sim counting from 0 again made a late step-0 command of the killed
         attempt land in the rerun's recording)."""
         for proc in self.processes:
+            self.remembered_shm |= proc.shm_files
             proc.kill()
         used = self.first_episode_id if last_episode_id is None else max(last_episode_id, self.first_episode_id)
         self.first_episode_id = used + 2
@@ -181,6 +186,7 @@ class NodeManager:
 
     def stop(self) -> None:
         for proc in self.processes:
+            self.remembered_shm |= proc.shm_files
             proc.stop()
         self.sim = self.policy = self.current = None
 
@@ -230,6 +236,7 @@ class CellRunner:
     def __init__(self, cfg, suite, steps: int, sim_cfg, logs: pathlib.Path, first_pose, attach: bool = False):
         self.cfg, self.suite, self.steps, self.sim_cfg, self.attach = cfg, suite, steps, sim_cfg, attach
         self.restarts = 0
+        self.closed = False
         env = dict(os.environ)
         # Discovery stays on this host unless the user widened it on purpose (docs/interfaces.md).
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -282,9 +289,19 @@ class CellRunner:
         return record, sorted(data["messages"], key=lambda m: m[2])
 
     def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
         self.nodes.stop()
+        recorder = getattr(self, "recorder", None)
+        if recorder is not None:
+            recorder.destroy_node()
         if self.context.ok():
             self.context.shutdown()
+        self.context.destroy()   # this process's participant goes, and with it its mappings
+        # Segments of killed nodes that this process's recorder still mapped when they died
+        # were left then (a live reader may not lose them); now nothing here maps them.
+        remove_orphaned_shm(self.nodes.remembered_shm)
         if self.lock is not None:
             self.lock.release()
             self.lock = None
