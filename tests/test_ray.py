@@ -21,7 +21,7 @@ from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, start_cluster
 from nodeproc import ROOT
 
-STEPS = 60
+STEPS = 150   # long enough that a node removed after the first bag still interrupts an episode on an idle machine
 POSES = [3, 4, 5]
 
 
