@@ -118,3 +118,37 @@ def test_a_malformed_observation_is_reported_whatever_its_step_and_fills_nothing
         assert node.asked == [(0, 0, (24, 32, 3)), (0, 1, (24, 32, 3))]
     finally:
         node.destroy_node()
+
+
+def test_the_next_episode_seen_before_the_first_answer_is_not_lost(ros_context):
+    """At a sim's start the latched step 0 of its unused episode 0 and step 0 of episode 1 (the
+    runner's reset) can arrive interleaved. If (0, 0) completes first, the messages of (1, 0)
+    that came before it must still count: the sim never sends them again (this stalled a
+    worker of `bench_workers.py` for the 60 s hang timeout)."""
+    node = _RecordingController()
+    try:
+        image = lambda episode: convert.image_msg(episode, 0, np.zeros((24, 32, 3), np.uint8))  # noqa: E731
+        joints = lambda episode: convert.joint_state_msg(episode, 0, *([np.zeros(N_JOINTS)] * 3))  # noqa: E731
+        node._on_image("top", image(0))
+        node._on_image("top", image(1))
+        node._on_reward(convert.reward_msg(0, 0, 0, 4, False))
+        node._on_reward(convert.reward_msg(1, 0, 0, 4, False))
+        node._on_joint_states(joints(0))          # (0, 0) complete: followed, answered
+        assert node.asked == [(0, 0, (24, 32, 3))]
+        node._on_joint_states(joints(1))          # completes (1, 0) with what came before
+        assert node.asked == [(0, 0, (24, 32, 3)), (1, 0, (24, 32, 3))]
+
+        # the other order: episode 4 completes first and is followed; episode 3's step 0,
+        # completing later, is the past (kept aside, never answered while 4 goes on)
+        node2 = _RecordingController()
+        try:
+            for episode in (3, 4):
+                node2._on_image("top", image(episode))
+                node2._on_reward(convert.reward_msg(episode, 0, 0, 4, False))
+            node2._on_joint_states(joints(4))     # (4, 0) complete first: followed, answered
+            node2._on_joint_states(joints(3))     # (3, 0) complete: episode 3 is foreign now
+            assert node2.asked == [(4, 0, (24, 32, 3))]
+        finally:
+            node2.destroy_node()
+    finally:
+        node.destroy_node()

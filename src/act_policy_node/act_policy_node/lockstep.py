@@ -17,7 +17,8 @@ No message can end or wedge it:
   then gets no message for RESYNC_AFTER_S, the controller follows that one instead (the sim
   never repeats an observation, so a stream that went quiet was not the sim's, or the sim was
   restarted). Before its first answer it follows the first complete observation at once
-  (joining a sim that is already at episode N, step k).
+  (joining a sim that is already at episode N, step k). A key kept aside that the rule comes
+  to accept after an answer keeps what it collected (and is answered at once if complete).
 - Pending state is thus bounded: at most PENDING_WINDOW_STEPS + 1 + MAX_OUTSIDE_KEYS keys.
 - A failing `compute_command` / `reset_episode` is logged (the first with its traceback) and
   counted; that step stays unanswered, so the sim waits and the orchestrator's no-progress
@@ -56,6 +57,16 @@ RESYNC_AFTER_S = 1.0
 
 def _new_slot() -> dict:
     return {"images": {}}
+
+
+def _merge_slots(kept: dict, newer: Optional[dict]) -> dict:
+    """One slot from the messages of a key collected aside (`kept`) and as pending (`newer`,
+    may be None); the newer message wins where both have a field."""
+    if newer is None:
+        return kept
+    merged = {**kept, **newer, "images": {**kept["images"], **newer["images"]}}
+    merged.pop("completed_at", None)
+    return merged
 
 
 class LockstepController(Node):
@@ -238,13 +249,30 @@ class LockstepController(Node):
         new_episode = episode != self._episode or step == 0
         self._episode, self._answered = episode, key
         self._progress_at = time.monotonic()
-        # Everything the rule no longer accepts is moot now; after an answer through the rule
-        # the followed stream is alive, so complete observations kept aside are superseded.
+        # Everything the rule no longer accepts is moot now. Keys kept aside that the rule now
+        # accepts join the pending ones with what they already collected: at a sim's start the
+        # latched step 0 of its unused episode 0 and the first step of episode 1 can arrive
+        # interleaved, and if (0, 0) completes first, (1, 0)'s earlier messages sit aside;
+        # dropping them would leave (1, 0) waiting for messages the sim never repeats.
         self._pending = {k: v for k, v in self._pending.items() if self._accepts(k)}
+        for k in sorted(k for k in self._outside if k != key and self._accepts(k)):
+            kept = self._outside.pop(k)
+            kept.pop("completed_at", None)
+            self._pending[k] = _merge_slots(kept, self._pending.get(k))
+        # After an answer through the rule the followed stream is alive, so complete
+        # observations still kept aside are superseded.
         for k in [k for k, s in self._outside.items() if k == key or (not adopted and "completed_at" in s)]:
             del self._outside[k]
-        if slot["done"]:
-            return
+        if not slot["done"]:
+            self._compute_and_publish(key, slot, new_episode)
+        ready = [k for k, s in self._pending.items() if self._complete(s)]
+        if ready:   # a promoted key that was already complete: answer it now (smallest first)
+            self._answer(min(ready))
+
+    def _compute_and_publish(self, key: Key, slot: dict, new_episode: bool) -> None:
+        """compute_command for the complete observation `slot` of `key` (after reset_episode if
+        `new_episode`) and publish the command; a failure is logged and counted."""
+        episode, step = key
         started = now_ns()
         try:
             if new_episode:
