@@ -5,12 +5,16 @@ the time of a ROS step goes.
 
     source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best] \
         [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown] \
-        [--executors events single]
+        [--executors events single] [--threads 1 2]
 
 Default checkpoint: zoo/cpu_encoder_s0/best when present, else an untrained model of the
 `cpu` preset (inference cost does not depend on the weights). The ROS path is the real
 harness: `act-eval run` machinery with the sim and policy nodes as separate processes and
 every message recorded to MCAP.
+
+`--threads 1 2` repeats every run with the arm's `num_threads` at each count (the policy node
+and the in-process policy alike; the count is part of the numerics, so each ROS run is compared
+with the in-process loop at its own count).
 
 The breakdown (on unless --no-breakdown) sets ACT_TIMING_DIR for the run, so every node and
 the recorder keep per-step durations and time marks (act_sim_node.contract.timing); it adds
@@ -173,6 +177,8 @@ def main() -> int:
     parser.add_argument("--executors", nargs="+", default=[None],
                         help="ROS runs with each ACT_RCLPY_EXECUTOR (events | single | multi), side by side; "
                              "default: the harness's default")
+    parser.add_argument("--threads", nargs="+", type=int, default=[1],
+                        help="the arm's num_threads (policy node and in-process); several: one run each")
     parser.add_argument("--no-breakdown", action="store_true", help="no per-step timing (ratios only)")
     parser.add_argument("--json", default=None, help="also write all figures to this JSON file")
     args = parser.parse_args()
@@ -203,19 +209,22 @@ def main() -> int:
     results = {}
     n_steps = args.episodes * args.steps
     for mode in args.modes:
-        policy = ActPolicy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
-        local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
-        for executor in args.executors:
-            if executor:
-                os.environ[EXECUTOR_ENV] = executor
-            label = f"{mode}/{executor_name()}"
-            results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local, local_rows,
-                                     run_main, RunRequest, n_steps)
-    print(f"\n{'execution/executor':26s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
+        for threads in args.threads:
+            torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
+            policy = ActPolicy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
+            local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
+            for executor in args.executors:
+                if executor:
+                    os.environ[EXECUTOR_ENV] = executor
+                label = f"{mode}/{executor_name()}" + (f"/{threads} threads" if args.threads != [1] else "")
+                results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local, local_rows,
+                                         run_main, RunRequest, n_steps, threads)
+    torch.set_num_threads(1)
+    print(f"\n{'execution/executor':30s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
           f"{'ROS episodes/min':>17s} {'run wall s':>11s}")
     for mode, r in results.items():
         lo, ro = float(np.mean(r["in_process_s"])), float(np.mean(r["ros_s"]))
-        print(f"{mode:26s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
+        print(f"{mode:30s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
     print_breakdown(args, results, sim_cfg)
     print(f"(bags and timing files of this run: {tmp}); load average now {os.getloadavg()[0]:.2f}")
     if args.json:
@@ -223,15 +232,16 @@ def main() -> int:
     return 0
 
 
-def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps):
+def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps,
+            threads=1):
     """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
     from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
 
-    name = f"bench_{mode}_{executor}"
+    name = f"bench_{mode}_{executor}_t{threads}"
     exp = {"name": name, "task": "transfer_cube", "pose_suite": str(suite),
            "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
            "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,
-           "arms": [{"name": mode, "policy": "act", "execution": mode,
+           "arms": [{"name": mode, "policy": "act", "execution": mode, "num_threads": threads,
                      "checkpoints": {0: str(checkpoint)}}]}
     exp_path = tmp / f"{name}.yaml"
     exp_path.write_text(json.dumps(exp))

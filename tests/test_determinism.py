@@ -1,11 +1,12 @@
 """A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
-pose, checkpoint, execution mode), for 10 poses of each task."""
+pose, checkpoint, execution mode, inference threads), for 10 poses of each task."""
 import json
 
 import numpy as np
 import pytest
 import torch
 
+from act_eval_orchestrator.core.audit import audit_experiment
 from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
 from act_eval_orchestrator.runner import RunRequest, run_main
@@ -23,21 +24,41 @@ def checkpoint(tmp_path_factory):
     return train_tiny(tmp_path_factory.mktemp("det"))
 
 
-@pytest.mark.parametrize("task, execution", [("transfer_cube", "temporal_ensemble"), ("insertion", "chunked")])
-def test_ten_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution):
+@pytest.mark.parametrize("task, execution, threads, poses", [
+    ("transfer_cube", "temporal_ensemble", 1, 10), ("insertion", "chunked", 1, 10),
+    # an arm's num_threads reaches the policy node and is reproduced in process and by the audit
+    ("transfer_cube", "temporal_ensemble", 2, 3)])
+def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
+    arm = {"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)},
+           **({"num_threads": threads} if threads != 1 else {})}
     exp = {"name": f"det_{task}", "task": task, "pose_suite": str(ROOT / f"config/poses/{task}_50.yaml"),
-           "pose_indices": list(range(10)), "episode_length_steps": STEPS,
-           "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none",
-           "arms": [{"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)}}]}
+           "pose_indices": list(range(poses)), "episode_length_steps": STEPS,
+           "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none", "arms": [arm]}
     (tmp_path / "exp.yaml").write_text(json.dumps(exp))
     assert run_main(RunRequest(config=tmp_path / "exp.yaml", bags_root=tmp_path / "bags", progress=False,
                                report=False)) == 0
-    torch.set_num_threads(1)
-    policy = ActPolicy(checkpoint, execution=ExecutionConfig(execution))
-    sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
-    folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
-    assert len(folders) == 10
+    torch.set_num_threads(threads)
+    try:
+        policy = ActPolicy(checkpoint, execution=ExecutionConfig(execution))
+        sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
+        folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
+        assert len(folders) == poses
+        compare_with_in_process(folders, sim, policy)
+        if threads != 1:
+            record = json.loads((tmp_path / "bags" / f"det_{task}" / "experiment.json").read_text())
+            assert record["arms"][0]["num_threads"] == threads
+            logs = "".join(p.read_text() for p in (tmp_path / "bags" / f"det_{task}" / "logs").glob("act_seed0*.log"))
+            assert f"num_threads {threads}" in logs    # the node ran with the arm's count
+            report = audit_experiment(tmp_path / "bags" / f"det_{task}", repolicy=True)
+            assert report.problems == [] and report.summary["repolicy_checked"] == poses
+    finally:
+        torch.set_num_threads(1)
+
+
+def compare_with_in_process(folders, sim, policy):
+    """Every recorded joint state, command, reward and the final sim state equal the same
+    rollout in this process."""
     for folder in folders:
         meta = json.loads((folder / "episode.json").read_text())
         local = rollout_in_process(sim, policy, meta["initial_pose"], STEPS)

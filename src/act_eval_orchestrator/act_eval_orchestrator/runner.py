@@ -10,8 +10,10 @@ episode.py (one episode).
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import signal
+import sys
 import time
 from typing import Optional, Tuple
 
@@ -97,6 +99,18 @@ def _ray_config(args) -> Optional[RayConfig]:
     return load_ray_config(overrides=args.ray_set, address=args.ray or None, actors=args.actors)
 
 
+def oversubscription(cfg, workers: int, cpus: Optional[int] = None) -> Optional[str]:
+    """A warning when `workers` local workers times the largest `num_threads` of the arms ask
+    for more inference threads than this host has CPUs (`cpus`, default os.cpu_count()); else
+    None. Threads beyond the cores only slow every query down (docs/performance.md)."""
+    threads = max((arm.num_threads for arm in cfg.arms), default=1)
+    cpus = cpus or os.cpu_count() or 1
+    if threads == 1 or workers * threads <= cpus:
+        return None
+    return (f"{workers} worker(s) x num_threads {threads} = {workers * threads} inference threads on "
+            f"{cpus} CPUs: queries will compete for cores and run slower, not faster")
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -110,6 +124,9 @@ def run(request: RunRequest) -> dict:
     check_experiment_record(cfg, bags_root / cfg.name)
     if request.attach and len({(e.arm, e.seed) for e in sel.cells(cfg, suite)}) > 1:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")
+    oversubscribed = oversubscription(cfg, request.workers if request.ray is None else 1)
+    if oversubscribed:
+        print(f"act-eval run: warning: {oversubscribed}", file=sys.stderr)
     # SIGTERM behaves like Ctrl-C: nodes are stopped, only complete bags remain.
     signal.signal(signal.SIGTERM, _interrupt)
 

@@ -168,3 +168,27 @@ def test_an_arm_holds_one_execution_config_built_from_its_yaml_keys(root):
     assert "arm with_encoder: ensemble_k must be a finite number" in _error(root, values)
     values["arms"][0].update(ensemble_k=0.01, execution="open_loop")
     assert "arm with_encoder: execution must be one of" in _error(root, values)
+
+
+def test_num_threads_is_checked_recorded_only_off_its_default_and_part_of_the_hash(root):
+    from act_eval_orchestrator.runner import oversubscription
+
+    values = experiment_values(root, "config/poses/cube.yaml")
+    default = load_experiment(_write(root, values), root=root)
+    assert all(arm.num_threads == 1 for arm in default.arms)
+    assert all("num_threads" not in arm for arm in default.to_dict()["arms"])  # earlier hashes hold
+    values["arms"][0]["num_threads"] = 1
+    assert experiment_hash(load_experiment(_write(root, values, "one.yaml"), root=root)) == experiment_hash(default)
+    values["arms"][0]["num_threads"] = 2
+    two = load_experiment(_write(root, values, "two.yaml"), root=root)
+    assert two.arms[0].num_threads == 2 and two.to_dict()["arms"][0]["num_threads"] == 2
+    assert experiment_hash(two) != experiment_hash(default)
+    assert oversubscription(default, workers=2, cpus=2) is None
+    assert oversubscription(two, workers=1, cpus=2) is None
+    assert "2 worker(s) x num_threads 2 = 4 inference threads on 2 CPUs" in oversubscription(two, workers=2, cpus=2)
+    for bad in (0, 65, "2", 1.5, True):
+        values["arms"][0]["num_threads"] = bad
+        assert "num_threads" in _error(root, values)
+    scripted = {"name": "s", "task": "insertion", "pose_suite": "config/poses/ins.yaml",
+                "arms": [{"name": "scripted", "policy": "scripted", "num_threads": 2}]}
+    assert "num_threads is for policies with a checkpoint, not scripted" in _error(root, scripted)

@@ -22,6 +22,8 @@ def test_node_params_are_the_runners():
         "checkpoint": str(resolve_path("zoo/x/best")), "execution": "chunked", "n_action_steps": 0,
         "ensemble_k": 0.01, "device": "cpu", "num_threads": 1}
     assert policy_kind("act").execution_record(arm) == "chunked"
+    threaded = ArmConfig(name="t", policy="act", num_threads=2, checkpoints={0: "zoo/x/best"})
+    assert policy_kind("act").node_params(threaded, 0, "transfer_cube", 400)["num_threads"] == 2
     assert policy_kind("act").checkpoint(arm, 0) == "zoo/x/best"
     scripted = ArmConfig(name="s", policy="scripted")
     assert policy_kind("scripted").node_params(scripted, 0, "insertion", 400) == {

@@ -7,8 +7,9 @@ Parameters: checkpoint (our path stem, or a LeRobot pretrained_model folder: doc
 execution (chunked | temporal_ensemble), n_action_steps
 (chunked; 0 = chunk size) and ensemble_k - the ExecutionConfig fields, declared with its
 defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
-(cpu | cuda); num_threads (CPU inference threads; 1 keeps results bit-identical to the
-in-process policy at the same setting). A bad checkpoint or setting: one line, exit 2.
+(cpu | cuda); num_threads (CPU intra-op threads, >= 1: part of the numerics, so commands are
+bit-identical to the in-process policy at the same count, and 1 and 2 threads differ in the
+last bits; an experiment arm's `num_threads`). A bad checkpoint or setting: one line, exit 2.
 """
 from __future__ import annotations
 
@@ -35,7 +36,9 @@ class ActPolicyNode(LockstepController):
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")
-        torch.set_num_threads(max(1, threads))
+        if threads < 1:
+            raise ValueError(f"parameter 'num_threads' must be at least 1, got {threads}")
+        torch.set_num_threads(threads)
         self.execution = execution
         self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
         self.add_camera_subscriptions(self.policy.camera_names)
@@ -46,7 +49,7 @@ class ActPolicyNode(LockstepController):
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
             f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
-            f"cameras {self.policy.camera_names}")
+            f"cameras {self.policy.camera_names}; num_threads {torch.get_num_threads()}")
 
     def _timed(self, predict_chunk):
         def timed_predict_chunk(*args, **kwargs):

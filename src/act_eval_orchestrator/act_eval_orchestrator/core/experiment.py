@@ -70,6 +70,8 @@ def _is_int(value: Any) -> bool:
 
 
 _UNSET = object()
+#: The most CPU inference threads an arm may ask for.
+MAX_POLICY_THREADS = 64
 
 
 @dataclasses.dataclass(init=False)
@@ -84,6 +86,11 @@ class ArmConfig:
             n_action_steps, ensemble_k), built from the arm's YAML keys `execution`,
             `n_action_steps` and `ensemble_k`, which keep ExecutionConfig's defaults when left out.
         device: torch device for the policy ("cpu", "cuda", "cuda:N").
+        num_threads: CPU intra-op threads of the policy's torch (the policy node's
+            `num_threads`; 1 to MAX_POLICY_THREADS, only for kinds with a checkpoint). Part of
+            the numerics: 1 and 2 threads give commands that differ in the last bits, and each
+            count is reproducible, so the audit re-runs each arm with its count (docs/performance.md).
+            Left out of `to_dict` at the default 1, so earlier experiments keep their hash.
         checkpoints: {training seed: checkpoint path without extension} (kinds that need a
             checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
         seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
@@ -94,20 +101,21 @@ class ArmConfig:
     policy: str
     execution_config: ExecutionConfig
     device: str
+    num_threads: int
     checkpoints: Dict[int, str]
     seeds: Optional[List[int]]
 
     #: An arm's keys in experiment configs and in experiment.json (`to_dict`): the parameters
     #: of __init__, which the config loader checks keys and types against.
-    KEYS = ("name", "policy", "execution", "n_action_steps", "ensemble_k", "device", "checkpoints",
-            "seeds")
+    KEYS = ("name", "policy", "execution", "n_action_steps", "ensemble_k", "device", "num_threads",
+            "checkpoints", "seeds")
 
     def __init__(self, name: str, policy: str = "act", execution: Any = _UNSET,
                  n_action_steps: Any = _UNSET, ensemble_k: Any = _UNSET, device: str = "cpu",
-                 checkpoints: Optional[Dict[int, str]] = None, seeds: Optional[List[int]] = None):
+                 num_threads: int = 1, checkpoints: Optional[Dict[int, str]] = None, seeds: Optional[List[int]] = None):
         """`execution` is a mode string (with `n_action_steps` / `ensemble_k` beside it, as in
         the YAML) or an ExecutionConfig (then without them)."""
-        self.name, self.policy, self.device = name, policy, device
+        self.name, self.policy, self.device, self.num_threads = name, policy, device, num_threads
         self.checkpoints = {} if checkpoints is None else checkpoints
         self.seeds = seeds
         _check_safe_name(self.name, "arms.name")
@@ -130,14 +138,23 @@ class ArmConfig:
 
     def to_dict(self) -> Dict[str, Any]:
         """The arm as plain data under its YAML keys (KEYS), as experiment.json stores it."""
-        return {"name": self.name, "policy": self.policy, **self.execution_config.to_record(),
-                "device": self.device, "checkpoints": dict(self.checkpoints),
-                "seeds": None if self.seeds is None else list(self.seeds)}
+        out = {"name": self.name, "policy": self.policy, **self.execution_config.to_record(),
+               "device": self.device, "checkpoints": dict(self.checkpoints),
+               "seeds": None if self.seeds is None else list(self.seeds)}
+        if self.num_threads != 1:   # the default stays out: earlier experiments keep their hash
+            out["num_threads"] = self.num_threads
+        return out
 
     def _check(self) -> None:
         where = f"arm {self.name}"
         if not isinstance(self.device, str) or not re.match(r"^(cpu|cuda(:\d+)?)$", self.device):
             raise ExperimentError(f"{where}: device={self.device!r}, expected cpu or cuda[:N]")
+        if not _is_int(self.num_threads) or not 1 <= self.num_threads <= MAX_POLICY_THREADS:
+            raise ExperimentError(f"{where}: num_threads={self.num_threads!r}, expected an integer "
+                                  f"from 1 to {MAX_POLICY_THREADS}")
+        if self.num_threads != 1 and not policy_kind(self.policy).needs_checkpoint:
+            raise ExperimentError(f"{where}: num_threads is for policies with a checkpoint, not "
+                                  f"{self.policy}")
         if not isinstance(self.checkpoints, dict):
             raise ExperimentError(f"{where}: checkpoints must be a mapping seed -> path")
         checkpoints = {}

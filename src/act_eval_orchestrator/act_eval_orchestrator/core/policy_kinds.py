@@ -61,19 +61,20 @@ class PolicyKind:
 # ---------------------------------------------------------------------------------- act
 def _act_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
     return {"checkpoint": str(_resolve(arm.checkpoints[seed])), **arm.execution_config.to_ros_params(),
-            "device": arm.device, "num_threads": 1}
+            "device": arm.device, "num_threads": arm.num_threads}
 
 
 class ActRePolicy:
-    """The ACT checkpoint of (arm, seed) with the arm's execution settings, one inference
-    thread and the arm's device, as the policy node runs it."""
+    """The ACT checkpoint of (arm, seed) with the arm's execution settings, inference threads
+    and device, as the policy node runs it."""
 
-    def __init__(self, checkpoint_path, execution, device: str = "cpu"):
+    def __init__(self, checkpoint_path, execution, device: str = "cpu", num_threads: int = 1):
         import torch
 
         from act_policy_node.core.policy_loader import load_policy
 
-        torch.set_num_threads(1)  # as the policy node (num_threads 1): bit-identical commands
+        # as the policy node's num_threads: the thread count is part of the numerics
+        torch.set_num_threads(int(num_threads))
         # ours or a LeRobot pretrained_model folder, as the node chooses (docs/lerobot.md)
         self.policy = load_policy(checkpoint_path, execution=execution, device=device)
         self.cameras: Tuple[str, ...] = tuple(self.policy.camera_names)
@@ -86,7 +87,8 @@ class ActRePolicy:
 
 
 def _act_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ActRePolicy:
-    return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution_config, arm.device)
+    return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution_config, arm.device,
+                       arm.num_threads)
 
 
 # ----------------------------------------------------------------------------- scripted
