@@ -7,6 +7,7 @@ claims a ROS domain of its own and starts its own sim/policy pair. Checked again
 worker: the same episodes, rewards, /sim_state and frame hashes (compare_experiments
 which zeroes each sim's own episode counter), and `act-eval audit` passes.
 """
+import glob
 import json
 import os
 import pathlib
@@ -85,11 +86,20 @@ def test_two_actors_equal_one_local_worker(tmp_path, started):
     """Actors on two nodes, the driver committing what they return (no shared file system
     assumed), give the bags of one local worker."""
     local_run, cluster = started
+    before = set(glob.glob("/dev/shm/fastrtps_*"))
     out = act_eval("run", write_experiment(tmp_path, "tiny_ray"), "--bags", tmp_path / "bags", "--quiet",
                    "--no-report", "--ray", cluster.address, "--actors", 2, "--ray-set", "commit=driver")
     assert out.returncode == 0, out.stdout + out.stderr
     assert f"recorded {len(POSES)} episode(s)" in out.stdout
     assert_same_as_local(local_run, tmp_path / "bags" / "tiny_ray")
+    # the actors stopped their nodes at the end, and the nodes obeyed SIGINT (they inherited
+    # the Ray worker's ignored SIGINT before and were killed): no segment of theirs is left
+    from act_eval_orchestrator.launch import mapped_shm_files
+
+    in_use = set().union(*(mapped_shm_files(int(p)) for p in os.listdir("/proc") if p.isdigit()))
+    left = [p for p in set(glob.glob("/dev/shm/fastrtps_*")) - before
+            if not p.endswith("_el") and "fastrtps_port" not in p and p not in in_use]
+    assert not left, left
 
 
 def _actor_raylets():

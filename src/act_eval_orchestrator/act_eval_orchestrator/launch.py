@@ -64,6 +64,17 @@ def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM) -> None:
         os.kill(os.getpid(), sig)
 
 
+def _prepare_node_child(parent_pid: int) -> None:
+    """preexec_fn of a node process: SIGINT and SIGTERM at their defaults and unblocked (a
+    parent that ignores or blocks them - a Ray worker does - passes that on across exec, and
+    the node then ignores the runner's SIGINT and is killed after the stop timeout, leaving its
+    shared-memory segments behind), then die_with_parent."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    die_with_parent(parent_pid)
+
+
 class NodeProcess:
     """One node process; stdout/stderr go to `log_path`.
 
@@ -84,7 +95,7 @@ class NodeProcess:
         self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=env or dict(os.environ), start_new_session=True,
                                      pass_fds=tuple(hold),
-                                     preexec_fn=functools.partial(die_with_parent, os.getpid()))
+                                     preexec_fn=functools.partial(_prepare_node_child, os.getpid()))
         self.shm_files: set = set()
 
     def alive(self) -> bool:

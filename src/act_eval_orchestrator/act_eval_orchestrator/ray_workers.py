@@ -52,6 +52,8 @@ CONNECT_TIMEOUT_S = 5.0
 START_TIMEOUT_S = 2 * FIRST_STEP_TIMEOUT_S
 #: Heartbeat period of the driver's hang watch (seconds).
 HEARTBEAT_PERIOD_S = 1.0
+#: At the end of a run, how long the idle actors get to stop their nodes before all are killed.
+CLOSE_TIMEOUT_S = 15.0
 #: A busy actor whose heartbeat (answered by a thread of its own, whatever the episode does)
 #: stays unanswered this long is frozen or cut off: hung (seconds; twice the node hang
 #: timeout, as a loaded machine may delay one answer).
@@ -445,7 +447,12 @@ class RayRun:
                                    f"and {self.rc.num_gpus:g} GPU(s)")
 
     def stop(self) -> None:
-        """Kill every actor (their node processes die with them) and wait until they are gone."""
+        """Close the idle actors (each stops its nodes and removes the shared-memory segments
+        they leave, as a local worker does), then kill every actor (the node processes of a busy
+        or hung one die with it) and wait until they are gone."""
+        closing = [slot.actor.close.remote() for slot in self.slots if slot.state == "idle"]
+        if closing:
+            ray.wait(closing, num_returns=len(closing), timeout=CLOSE_TIMEOUT_S, fetch_local=False)
         for slot in self.slots:
             ray.kill(slot.actor, no_restart=True)
         pending = [s.actor.ready.remote() for s in self.slots]
