@@ -176,7 +176,7 @@ def run_recorder(args) -> None:
 
 
 def measure(args, executor: str, setup: str) -> dict:
-    from act_eval_orchestrator.launch import claim_ros_domain
+    from act_eval_orchestrator.launch import claim_ros_domain, mapped_shm_files, remove_orphaned_shm
 
     lock = claim_ros_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(lock.domain))
@@ -188,19 +188,29 @@ def measure(args, executor: str, setup: str) -> dict:
     if setup == "full+recorder":
         others.append(subprocess.Popen(base + ["--role", "recorder"], env=env, stdout=subprocess.DEVNULL,
                                        stderr=subprocess.DEVNULL))
+    sim = subprocess.Popen(base + ["--role", "sim"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)
+    segments = set()   # Fast DDS shared-memory files the three processes map, removed at the end
     try:
-        out = subprocess.run(base + ["--role", "sim"], env=env, capture_output=True, text=True, timeout=900)
-        lines = [line for line in out.stdout.splitlines() if line.startswith("{")]
+        deadline = time.monotonic() + 900
+        while sim.poll() is None and time.monotonic() < deadline:
+            for proc in [sim, *others]:
+                segments |= mapped_shm_files(proc.pid)
+            time.sleep(0.5)
+        stdout, stderr = sim.communicate(timeout=max(1.0, deadline - time.monotonic()))
+        lines = [line for line in stdout.splitlines() if line.startswith("{")]
         if not lines:
-            raise RuntimeError(f"sim process printed no result: {out.stderr[-500:]}")
+            raise RuntimeError(f"sim process printed no result: {stderr[-500:]}")
         return json.loads(lines[-1])
     finally:
-        for proc in others:
+        for proc in [sim, *others]:
             proc.terminate()
             try:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                proc.wait()
+        remove_orphaned_shm(segments)   # what a killed or untidy process left in /dev/shm
         lock.release()
 
 
