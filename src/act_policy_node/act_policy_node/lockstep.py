@@ -59,16 +59,6 @@ def _new_slot() -> dict:
     return {"images": {}}
 
 
-def _merge_slots(kept: dict, newer: Optional[dict]) -> dict:
-    """One slot from the messages of a key collected aside (`kept`) and as pending (`newer`,
-    may be None); the newer message wins where both have a field."""
-    if newer is None:
-        return kept
-    merged = {**kept, **newer, "images": {**kept["images"], **newer["images"]}}
-    merged.pop("completed_at", None)
-    return merged
-
-
 class LockstepController(Node):
     """Base class: subclasses implement `reset_episode()` and `compute_command(...)`."""
 
@@ -254,11 +244,12 @@ class LockstepController(Node):
         # latched step 0 of its unused episode 0 and the first step of episode 1 can arrive
         # interleaved, and if (0, 0) completes first, (1, 0)'s earlier messages sit aside;
         # dropping them would leave (1, 0) waiting for messages the sim never repeats.
+        # (A key is never in both: the rule changes only here, and this moves every key it
+        # now accepts, so later messages of that key go to its one pending slot.)
         self._pending = {k: v for k, v in self._pending.items() if self._accepts(k)}
-        for k in sorted(k for k in self._outside if k != key and self._accepts(k)):
-            kept = self._outside.pop(k)
-            kept.pop("completed_at", None)
-            self._pending[k] = _merge_slots(kept, self._pending.get(k))
+        for k in [k for k in self._outside if k != key and self._accepts(k)]:
+            self._pending[k] = self._outside.pop(k)
+            self._pending[k].pop("completed_at", None)
         # After an answer through the rule the followed stream is alive, so complete
         # observations still kept aside are superseded.
         for k in [k for k, s in self._outside.items() if k == key or (not adopted and "completed_at" in s)]:
