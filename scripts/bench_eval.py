@@ -3,14 +3,19 @@
 looped in one process, for both execution modes, measured side by side in one run, and where
 the time of a ROS step goes.
 
-    source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best] \
+    source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best [more ...]] \
         [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown] \
         [--executors events single] [--threads 1 2]
 
 Default checkpoint: zoo/cpu_encoder_s0/best when present, else an untrained model of the
-`cpu` preset (inference cost does not depend on the weights). The ROS path is the real
-harness: `act-eval run` machinery with the sim and policy nodes as separate processes and
-every message recorded to MCAP.
+`cpu` preset (inference cost does not depend on the weights). `--lerobot-untrained` adds a
+LeRobot ACT of the cpu preset's size with random weights, built by LeRobot (issue 9's "the
+LeRobot arm's episode time through ROS beside ours"). Several checkpoints, ours or
+LeRobot `pretrained_model/` folders (docs/lerobot.md), are measured one after another in the
+same run, each through ROS beside its own in-process loop (the in-process policy is loaded as
+the node loads it, `policy_loader.load_policy`). The ROS path is the real harness: `act-eval
+run` machinery with the sim and policy nodes as separate processes and every message recorded
+to MCAP.
 
 `--threads 1 2` repeats every run with the arm's `num_threads` at each count (the policy node
 and the in-process policy alike; the count is part of the numerics, so each ROS run is compared
@@ -55,6 +60,41 @@ def untrained_checkpoint(folder: pathlib.Path) -> pathlib.Path:
     stem = folder / "untrained_cpu"
     save_checkpoint(stem, model, norm, {"note": "untrained, for benchmarking only"})
     return stem
+
+
+def untrained_lerobot_checkpoint(folder: pathlib.Path, preset: pathlib.Path) -> pathlib.Path:
+    """A LeRobot ACT at `preset`'s size (width, layers, chunk, image size; the top camera),
+    random weights and statistics, saved by LeRobot itself (its `save_pretrained`, in
+    ACT_LEROBOT_PYTHON: the LeRobot venv of scripts/setup_lerobot_env.sh) as a
+    `pretrained_model/` folder. The same builder the LeRobot equivalence tests use."""
+    import subprocess
+
+    from act_policy_node.core.config import load_config
+
+    sys.path.insert(0, str(ROOT / "src/act_policy_node/test"))
+    from lerobot_cases import lerobot_env
+
+    python = os.environ.get("ACT_LEROBOT_PYTHON", "")
+    if not python or not pathlib.Path(python).is_file():
+        raise SystemExit(f"bench_eval: error: --lerobot-untrained needs LeRobot's Python: "
+                         f"ACT_LEROBOT_PYTHON={python!r} (source env.sh after scripts/setup_lerobot_env.sh)")
+    cfg = load_config(preset)
+    out = folder / f"lerobot_untrained_{preset.stem}"
+    case = {"name": out.name, "checkpoint_dir": str(out), "state_dim": cfg.state_dim,
+            "action_dim": cfg.action_dim, "image_hw": [cfg.image_height_px, cfg.image_width_px],
+            "chunk_size": cfg.chunk_size_steps, "n_action_steps": cfg.chunk_size_steps,
+            "dim_model": cfg.hidden_dim, "n_heads": cfg.n_heads, "dim_feedforward": cfg.ff_dim,
+            "n_encoder_layers": cfg.enc_layers, "n_decoder_layers": cfg.dec_layers,
+            "n_vae_encoder_layers": cfg.vae_enc_layers, "latent_dim": cfg.latent_dim,
+            "use_vae": True, "cameras": ["top"], "seed": 0}
+    spec = folder / "lerobot_spec.json"
+    spec.write_text(json.dumps({"cases": [case], "threads": 1}))
+    proc = subprocess.run([python, str(ROOT / "src/act_policy_node/test/lerobot_reference.py"), str(spec)],
+                          capture_output=True, text=True, env=lerobot_env(folder), timeout=1200)
+    if proc.returncode != 0:
+        raise SystemExit(f"bench_eval: error: building the LeRobot checkpoint failed: "
+                         f"{proc.stderr.strip().splitlines()[-1:]}")
+    return out
 
 
 def _ms(values_ns, n_steps: int):
@@ -169,7 +209,11 @@ def offline_deserialize_ns(height: int, width: int, repeats: int = 2000) -> dict
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--checkpoint", nargs="+", default=None,
+                        help="one or more checkpoints (ours: <stem>; LeRobot: a pretrained_model folder)")
+    parser.add_argument("--lerobot-untrained", action="store_true",
+                        help="also measure a LeRobot ACT at the cpu preset's size (random weights, built by "
+                             "LeRobot in ACT_LEROBOT_PYTHON), after the checkpoints")
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--sim-config", default=str(ROOT / "config/sim_cpu.yaml"))
@@ -185,17 +229,19 @@ def main() -> int:
     from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
     from act_eval_orchestrator.runner import RunRequest, run_main
     from act_policy_node.core.execution import ExecutionConfig
-    from act_policy_node.core.inference import ActPolicy
+    from act_policy_node.core.policy_loader import checkpoint_format, load_policy
     from act_sim_node.contract.spin import EXECUTOR_ENV, executor_name
     from act_sim_node.core.config import load_sim_config
 
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="bench_eval_"))
     if args.checkpoint:
-        checkpoint = pathlib.Path(args.checkpoint)
+        checkpoints = [pathlib.Path(c) for c in args.checkpoint]
     elif DEFAULT_CHECKPOINT.with_suffix(".safetensors").is_file():
-        checkpoint = DEFAULT_CHECKPOINT
+        checkpoints = [DEFAULT_CHECKPOINT]
     else:
-        checkpoint = untrained_checkpoint(tmp)
+        checkpoints = [untrained_checkpoint(tmp)]
+    if args.lerobot_untrained:
+        checkpoints.append(untrained_lerobot_checkpoint(tmp, ROOT / "config/policy/cpu.yaml"))
     suite = ROOT / "config/poses/transfer_cube_50.yaml"
     import yaml
 
@@ -203,28 +249,32 @@ def main() -> int:
     torch.set_num_threads(1)  # the policy node's default, for a like-for-like comparison
     sim_cfg = load_sim_config(args.sim_config)
     sim = make_sim("transfer_cube", sim_cfg, args.steps)
-    print(f"checkpoint {checkpoint}, {args.episodes} episode(s) of {args.steps} steps, Transfer Cube, "
+    print(f"checkpoint(s) {', '.join(map(str, checkpoints))}: {args.episodes} episode(s) of {args.steps} "
+          f"steps, Transfer Cube, "
           f"sim config {pathlib.Path(args.sim_config).name}; load average {os.getloadavg()[0]:.2f} "
           f"on {os.cpu_count()} cores", flush=True)
     results = {}
     n_steps = args.episodes * args.steps
-    for mode in args.modes:
-        for threads in args.threads:
-            torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
-            policy = ActPolicy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
-            local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
-            for executor in args.executors:
-                if executor:
-                    os.environ[EXECUTOR_ENV] = executor
-                label = f"{mode}/{executor_name()}" + (f"/{threads} threads" if args.threads != [1] else "")
-                results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local, local_rows,
-                                         run_main, RunRequest, n_steps, threads)
+    for index, checkpoint in enumerate(checkpoints):
+        kind = f"{index}:{checkpoint_format(checkpoint)}"   # in the labels when there are several
+        for mode in args.modes:
+            for threads in args.threads:
+                torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
+                policy = load_policy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
+                local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
+                for executor in args.executors:
+                    if executor:
+                        os.environ[EXECUTOR_ENV] = executor
+                    label = (f"{kind}/" if len(checkpoints) > 1 else "") + f"{mode}/{executor_name()}" + \
+                        (f"/{threads} threads" if args.threads != [1] else "")
+                    results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local,
+                                             local_rows, run_main, RunRequest, n_steps, threads, index)
     torch.set_num_threads(1)
-    print(f"\n{'execution/executor':30s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} {'ROS/in-process':>15s} "
-          f"{'ROS episodes/min':>17s} {'run wall s':>11s}")
+    print(f"\n{'[checkpoint/]execution/executor':36s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} "
+          f"{'ROS/in-process':>15s} {'ROS episodes/min':>17s} {'run wall s':>11s}")
     for mode, r in results.items():
         lo, ro = float(np.mean(r["in_process_s"])), float(np.mean(r["ros_s"]))
-        print(f"{mode:30s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
+        print(f"{mode:36s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
     print_breakdown(args, results, sim_cfg)
     print(f"(bags and timing files of this run: {tmp}); load average now {os.getloadavg()[0]:.2f}")
     if args.json:
@@ -233,11 +283,11 @@ def main() -> int:
 
 
 def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps,
-            threads=1):
+            threads=1, index=0):
     """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
     from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
 
-    name = f"bench_{mode}_{executor}_t{threads}"
+    name = f"bench_c{index}_{mode}_{executor}_t{threads}"
     exp = {"name": name, "task": "transfer_cube", "pose_suite": str(suite),
            "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
            "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,

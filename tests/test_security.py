@@ -2,9 +2,11 @@
 malformed or oversized messages are refused without taking a node down."""
 import json
 import pickle
+import re
 import subprocess
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import Image
 
 from act_sim_node.contract import messages as convert
@@ -37,6 +39,23 @@ def test_pickle_disguised_as_a_checkpoint_is_refused_without_running(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert node.returncode == 2 and "error" in node.stderr, node.stderr
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("value, cause", [
+    ("0", r"num_threads must be an integer from 1 to 64, got 0"),
+    ("100000", r"num_threads must be an integer from 1 to 64, got 100000"),   # not 100k torch threads
+    ("two", r"num_threads"),                                                   # rclpy's type check
+])
+def test_a_bad_num_threads_stops_the_policy_node_with_one_line(tmp_path, value, cause):
+    """`ros2 run act_policy_node policy -p num_threads:=0`: exit 2 and one line naming the
+    parameter, before the checkpoint is loaded (an arm's num_threads is checked by the
+    experiment config; this is the node's own guard, for a node started by hand)."""
+    stem = tmp_path / "absent"   # never read: the parameter is refused first
+    node = subprocess.run(["ros2", "run", "act_policy_node", "policy", "--ros-args", "-p", f"checkpoint:={stem}",
+                           "-p", f"num_threads:={value}"], capture_output=True, text=True, timeout=120)
+    lines = node.stderr.strip().splitlines()
+    assert node.returncode == 2, node.stdout + node.stderr
+    assert len(lines) == 1 and lines[0].startswith("policy: error: ") and re.search(cause, lines[0]), node.stderr
 
 
 def test_yaml_tags_in_an_experiment_are_refused(tmp_path):

@@ -7,7 +7,7 @@ Parameters: checkpoint (our path stem, or a LeRobot pretrained_model folder: doc
 execution (chunked | temporal_ensemble), n_action_steps
 (chunked; 0 = chunk size) and ensemble_k - the ExecutionConfig fields, declared with its
 defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
-(cpu | cuda); num_threads (CPU intra-op threads, >= 1: part of the numerics, so commands are
+(cpu | cuda); num_threads (CPU intra-op threads, 1..MAX_POLICY_THREADS: part of the numerics, so commands are
 bit-identical to the in-process policy at the same count, and 1 and 2 threads differ in the
 last bits; an experiment arm's `num_threads`). A bad checkpoint or setting: one line, exit 2.
 """
@@ -19,7 +19,7 @@ from act_sim_node.contract.spin import spin_node
 from act_sim_node.contract.timing import now_ns
 
 from .core.checkpoint import CheckpointError
-from .core.execution import ExecutionConfig
+from .core.execution import ExecutionConfig, check_num_threads
 from .core.policy_loader import load_policy
 from .lockstep import LockstepController
 
@@ -32,13 +32,14 @@ class ActPolicyNode(LockstepController):
             {name: self.declare_parameter(name, default).value
              for name, default in ExecutionConfig().to_ros_params().items()})
         device = self.declare_parameter("device", "cpu").value
-        threads = int(self.declare_parameter("num_threads", 1).value)
+        threads = self.declare_parameter("num_threads", 1).value
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")
-        if threads < 1:
-            raise ValueError(f"parameter 'num_threads' must be at least 1, got {threads}")
-        torch.set_num_threads(threads)
+        try:
+            torch.set_num_threads(check_num_threads(threads))
+        except ValueError as exc:
+            raise ValueError(f"parameter {exc}") from None
         self.execution = execution
         self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
         self.add_camera_subscriptions(self.policy.camera_names)

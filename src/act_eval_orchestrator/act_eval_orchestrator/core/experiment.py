@@ -36,7 +36,7 @@ import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
-from act_policy_node.core.execution import ExecutionConfig
+from act_policy_node.core.execution import MAX_POLICY_THREADS, ExecutionConfig
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
@@ -70,8 +70,6 @@ def _is_int(value: Any) -> bool:
 
 
 _UNSET = object()
-#: The most CPU inference threads an arm may ask for.
-MAX_POLICY_THREADS = 64
 
 
 @dataclasses.dataclass(init=False)

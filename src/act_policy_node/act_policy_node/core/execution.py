@@ -27,6 +27,17 @@ import numpy as np
 
 #: Execution modes, in the order the docs list them.
 MODES = ("chunked", "temporal_ensemble")
+#: The most CPU intra-op threads a served policy may use (an experiment arm's `num_threads`,
+#: the node's `num_threads` parameter): more than any host here has cores, few enough that a
+#: typo cannot ask torch for thousands of threads.
+MAX_POLICY_THREADS = 64
+
+
+def check_num_threads(value) -> int:
+    """`value` as a thread count, 1..MAX_POLICY_THREADS; ValueError (one line) otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_POLICY_THREADS:
+        raise ValueError(f"num_threads must be an integer from 1 to {MAX_POLICY_THREADS}, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
