@@ -1,8 +1,10 @@
 """EpisodeRecorder: a ROS node that keeps every message of an episode as it crossed ROS.
 
 It subscribes with `raw=True`, so what it keeps are the serialized CDR bytes received from
-DDS, and parses each message only to learn its (episode, step). Messages are grouped by
-episode id; the runner takes one episode's messages once it is finished.
+DDS, and reads from each message only its (episode, step) (and a reward's values, an image's
+pixel bytes for their sha256): straight from the bytes (act_sim_node.contract.cdr), or, for
+bytes that reader does not verify, by deserializing them with rclpy as before. Messages are
+grouped by episode id; the runner takes one episode's messages once it is finished.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
-from act_sim_node.contract import messages, stamps
+from act_sim_node.contract import cdr, messages, stamps
 from act_sim_node.contract.drops import DropLog
 from act_sim_node.contract.qos import RECORDER_QOS
 from act_sim_node.contract.spin import guard
@@ -42,11 +44,16 @@ class EpisodeRecorder(Node):
         image_mode: "all", "every_k" (frames of steps divisible by `every_k`) or "none";
             a sha256 of every frame's pixel data is kept in all modes.
         max_step: largest step recorded (the episode length in steps); None = no limit.
+        read_bytes: read keys from the CDR bytes where act_sim_node.contract.cdr verifies them
+            (the default); False deserializes every message (scripts/bench_recorder.py
+            compares the two; what is recorded is the same).
     """
 
     def __init__(self, cameras: Sequence[str], image_mode: str = "all", every_k: int = 1,
-                 name: str = "act_eval_recorder", context=None, max_step: Optional[int] = None):
+                 name: str = "act_eval_recorder", context=None, max_step: Optional[int] = None,
+                 read_bytes: bool = True):
         super().__init__(name, context=context)
+        self.read_bytes = bool(read_bytes)
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
         self.max_step = stamps.MAX_STEP if max_step is None else int(max_step)
         #: Episodes below this id are of nodes replaced after a fault (clear()); dropped.
@@ -62,27 +69,32 @@ class EpisodeRecorder(Node):
         self.drops = DropLog(self.get_logger().warn, "recorder ignored")
         #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
         self.timing = process_timing("runner")
-        self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", messages.header_key)
-        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", messages.header_key)
-        self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", _reward_key, self._keep_reward)
-        self._sub("sim_state", Float64MultiArray, "std_msgs/msg/Float64MultiArray",
-                  lambda m: stamps.key_from_values(m.data))
+        self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", _JOINT_STATE)
+        self._sub("joint_command", JointState, "sensor_msgs/msg/JointState", _JOINT_STATE)
+        self._sub("reward", Int32MultiArray, "std_msgs/msg/Int32MultiArray", _REWARD, self._keep_reward)
+        self._sub("sim_state", Float64MultiArray, "std_msgs/msg/Float64MultiArray", _SIM_STATE)
         for cam in cameras:
-            self._sub(f"camera/{cam}/image_raw", Image, "sensor_msgs/msg/Image", messages.header_key,
-                      lambda m, e, k, c=cam: self._keep_image(c, m, e, k))
+            self._sub(f"camera/{cam}/image_raw", Image, "sensor_msgs/msg/Image", _IMAGE,
+                      lambda pixels, e, k, c=cam: self._keep_image(c, pixels, e, k))
 
-    def _sub(self, topic, pytype, typename, key_fn, keep_fn=None):
-        """Subscribe raw; `key_fn(msg)` -> (episode, step) or None (total); `keep_fn(msg, episode,
+    def _sub(self, topic, pytype, typename, reader, keep_fn=None):
+        """Subscribe raw. `reader` = (from_bytes, from_msg): each gives (key, value) with key the
+        (episode, step) or None (does not parse), value what `keep_fn` needs; from_bytes gives
+        None for bytes it does not verify, which are then deserialized. `keep_fn(value, episode,
         step)` -> whether to keep the bytes (after storing what it needs)."""
         resolved = self.resolve_topic_name(topic)
+        from_bytes, from_msg = reader
 
         def callback(data: bytes):
             received = now_ns()
-            try:
-                msg = deserialize_message(data, pytype)
-            except Exception as exc:  # bytes from a foreign raw writer
-                return self.drops.drop(f"undecodable {resolved}", f"{type(exc).__name__}")
-            key = key_fn(msg)
+            read = from_bytes(data) if self.read_bytes else None
+            if read is None:
+                try:
+                    msg = deserialize_message(data, pytype)
+                except Exception as exc:  # bytes from a foreign raw writer
+                    return self.drops.drop(f"undecodable {resolved}", f"{type(exc).__name__}")
+                read = from_msg(msg)
+            key, value = read
             if key is None:
                 return self.drops.drop(f"malformed {resolved}", "no valid (episode, step)")
             episode, step = key
@@ -98,7 +110,7 @@ class EpisodeRecorder(Node):
                 return self.drops.drop("episode over its message budget", f"episode {episode}, {resolved}")
             self.last_activity = time.monotonic()
             self.seen[episode][resolved].add(step)
-            if keep_fn is None or keep_fn(msg, episode, step):
+            if keep_fn is None or keep_fn(value, episode, step):
                 self.messages[episode].append((resolved, typename, time.time_ns(), data))
             if self.timing.enabled:
                 self.timing.mark(f"recorder received {topic}", key, received)
@@ -125,12 +137,13 @@ class EpisodeRecorder(Node):
         """Every recorded topic has a matched publisher (so nothing is missed from the start)."""
         return all(sub.get_publisher_count() > 0 for sub in self.subscriptions_by_topic.values())
 
-    def _keep_reward(self, msg, episode: int, step: int) -> bool:
-        self.rewards[episode][step] = messages.reward_from_msg(msg)
+    def _keep_reward(self, reward: dict, episode: int, step: int) -> bool:
+        self.rewards[episode][step] = reward
         return True
 
-    def _keep_image(self, camera: str, msg, episode: int, step: int) -> bool:
-        self.frame_sha256[episode][camera][step] = hashlib.sha256(bytes(msg.data)).hexdigest()
+    def _keep_image(self, camera: str, pixels, episode: int, step: int) -> bool:
+        """`pixels`: the image's data bytes (bytes or a memoryview of the message's bytes)."""
+        self.frame_sha256[episode][camera][step] = hashlib.sha256(pixels).hexdigest()
         return self.image_mode == "all" or (self.image_mode == "every_k" and step % self.every_k == 0)
 
     def missing(self, episode: int, steps: int) -> Dict[str, list]:
@@ -170,6 +183,20 @@ class EpisodeRecorder(Node):
                 store.pop(old, None)
 
 
-def _reward_key(msg):
-    reward = stamps.reward_from_values(msg.data)
-    return None if reward is None else (reward["episode"], reward["step"])
+# ------------------------------------------------------------- readers: (from_bytes, from_msg)
+def _reward_read(values):
+    reward = stamps.reward_from_values(values)
+    return (None, None) if reward is None else ((reward["episode"], reward["step"]), reward)
+
+
+def _unless_none(value, read):
+    return None if value is None else read(value)
+
+
+_JOINT_STATE = (lambda data: _unless_none(cdr.joint_state_key(data), lambda r: (r[0], None)),
+                lambda msg: (messages.header_key(msg), None))
+_IMAGE = (cdr.image_key_and_pixels, lambda msg: (messages.header_key(msg), bytes(msg.data)))
+_REWARD = (lambda data: _unless_none(cdr.int32_multiarray_data(data), _reward_read),
+           lambda msg: _reward_read(msg.data))
+_SIM_STATE = (lambda data: _unless_none(cdr.float64_multiarray_data(data), lambda v: (stamps.key_from_values(v), None)),
+              lambda msg: (stamps.key_from_values(msg.data), None))

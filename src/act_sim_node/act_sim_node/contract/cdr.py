@@ -1,0 +1,167 @@
+"""What the recorder needs from a message, read from its serialized CDR bytes without building it.
+
+A raw subscription (`raw=True`) hands over the bytes DDS delivered. Deserializing them with
+rclpy only to learn an (episode, step) builds the whole message - for an image, a copy of its
+pixels - and cost the recorder ~0.3 ms of its ~0.8 ms per step (scripts/bench_recorder.py).
+The readers here walk the bytes instead: plain CDR, little-endian, the layout rmw_fastrtps
+writes for ROS 2 (a 4-byte encapsulation header, then every primitive aligned to its size
+counted from the end of that header, 8-byte values too; a string is a uint32 length counting a
+trailing NUL, then the characters; a sequence is a uint32 count, then its elements, aligned
+only when there is at least one).
+
+Each reader is total and conservative: it returns None for anything it does not verify in
+full, and the caller then deserializes with rclpy as before. So the readers can only take the
+fast path for bytes rclpy reads the same way; they never accept what rclpy refuses. None is
+returned for:
+- another encapsulation than CDR little-endian (0x0001), or a big-endian host;
+- any length or count running past the end of the bytes (trailing bytes are allowed, as rclpy
+  allows them: rmw_fastrtps's own buffers carry unused bytes after the message);
+- a string of length 0 (rclpy refuses it) or not ending in its NUL;
+- a header's frame id that is not plain ASCII without an inner NUL (rclpy would decode
+  replacement characters or cut it at the NUL; the contract's frame ids are ASCII).
+
+`tests/test_cdr.py` checks the readers against rclpy's deserialization on real serialized
+messages, every truncation of them, and random byte corruptions.
+"""
+from __future__ import annotations
+
+import struct
+import sys
+from array import array
+from typing import Optional, Tuple
+
+from .stamps import Key, key_from_header
+
+_U32 = struct.Struct("<I")
+_HEADER = struct.Struct("<iII")         # stamp.sec (int32), stamp.nanosec (uint32), frame_id length
+_IMAGE_SIZE = struct.Struct("<II")      # height, width
+_CDR_LE = b"\x00\x01"
+#: The pixel / int32 / float64 arrays are read as native arrays, so only where those match CDR.
+_NATIVE_LITTLE = sys.byteorder == "little" and array("i").itemsize == 4 and array("d").itemsize == 8
+_OFFSET = 4                              # alignment counts from the end of the encapsulation
+
+
+class _Unverified(Exception):
+    """The bytes are not something this module verifies; the caller deserializes instead."""
+
+
+class _Walk:
+    """A cursor over one message's bytes. Every read raises _Unverified past the end."""
+
+    __slots__ = ("buf", "pos", "end")
+
+    def __init__(self, data):
+        if not _NATIVE_LITTLE or len(data) < _OFFSET or bytes(data[:2]) != _CDR_LE:
+            raise _Unverified
+        self.buf, self.pos, self.end = data, _OFFSET, len(data)
+
+    def _align(self, size: int) -> None:
+        self.pos += -(self.pos - _OFFSET) % size
+
+    def _take(self, n: int) -> int:
+        start = self.pos
+        if n < 0 or start + n > self.end:
+            raise _Unverified
+        self.pos = start + n
+        return start
+
+    def u32(self) -> int:
+        self._align(4)
+        return _U32.unpack_from(self.buf, self._take(4))[0]
+
+    def header(self) -> Optional[Key]:
+        """std_msgs/Header -> its (episode, step) (None when the contract's key does not parse)."""
+        self._align(4)
+        sec, nanosec, n = _HEADER.unpack_from(self.buf, self._take(12))
+        if n < 1:
+            raise _Unverified
+        start = self._take(n)
+        raw = bytes(self.buf[start:start + n])
+        if raw[-1] != 0 or 0 in raw[:-1] or not raw.isascii():
+            raise _Unverified
+        return key_from_header(raw[:-1].decode("ascii"), sec, nanosec)
+
+    def string(self) -> None:
+        n = self.u32()
+        if n < 1:
+            raise _Unverified
+        start = self._take(n)
+        if self.buf[start + n - 1] != 0:
+            raise _Unverified
+
+    def strings(self) -> None:
+        for _ in range(self.u32()):
+            self.string()
+
+    def primitives(self, size: int) -> Tuple[int, int]:
+        """A sequence of `size`-byte primitives -> (start, count) of its elements."""
+        count = self.u32()
+        if count:
+            self._align(size)
+        return self._take(count * size), count
+
+    def u8(self) -> None:
+        self._take(1)
+
+    def layout(self) -> None:
+        """std_msgs/MultiArrayLayout: dim[] (label, size, stride), data_offset."""
+        for _ in range(self.u32()):
+            self.string()
+            self.u32()
+            self.u32()
+        self.u32()
+
+
+def joint_state_key(data) -> Optional[Tuple[Optional[Key]]]:
+    """sensor_msgs/JointState bytes -> (key,) with key as messages.header_key gives it (None
+    when it does not parse), or None when the bytes are not verified (deserialize instead)."""
+    try:
+        walk = _Walk(data)
+        key = walk.header()
+        walk.strings()                 # name
+        for _ in range(3):             # position, velocity, effort (float64)
+            walk.primitives(8)
+    except (_Unverified, struct.error):
+        return None
+    return (key,)
+
+
+def image_key_and_pixels(data) -> Optional[Tuple[Optional[Key], memoryview]]:
+    """sensor_msgs/Image bytes -> (key, a view of `data`'s pixel bytes: what `bytes(msg.data)`
+    holds), or None when the bytes are not verified (deserialize instead)."""
+    try:
+        walk = _Walk(data)
+        key = walk.header()
+        walk._align(4)
+        walk._take(_IMAGE_SIZE.size)   # height, width
+        walk.string()                  # encoding
+        walk.u8()                      # is_bigendian
+        walk.u32()                     # step
+        start, count = walk.primitives(1)
+    except (_Unverified, struct.error):
+        return None
+    return key, memoryview(data)[start:start + count]
+
+
+def _multiarray(data, typecode: str, size: int) -> Optional[array]:
+    try:
+        walk = _Walk(data)
+        walk.layout()
+        start, count = walk.primitives(size)
+    except (_Unverified, struct.error):
+        return None
+    values = array(typecode)
+    values.frombytes(data[start:start + count * size])
+    return values
+
+
+def int32_multiarray_data(data) -> Optional[array]:
+    """std_msgs/Int32MultiArray bytes -> its `data` as rclpy gives it (array('i')), or None
+    when the bytes are not verified (deserialize instead)."""
+    return _multiarray(data, "i", 4)
+
+
+def float64_multiarray_data(data) -> Optional[array]:
+    """std_msgs/Float64MultiArray bytes -> its `data` as rclpy gives it (array('d')), or None
+    when the bytes are not verified (deserialize instead)."""
+    return _multiarray(data, "d", 8)
