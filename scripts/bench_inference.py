@@ -7,10 +7,12 @@ with how far each option's chunk is from the baseline's (0 = bit-identical).
 
 Options (each alone, on top of the baseline: torch.no_grad, fp32, 1 intra-op thread, NCHW -
 what the policy node runs): torch.inference_mode; channels_last (model and input); bf16
-autocast (oneDNN, this CPU's AMX); 2 intra-op threads; torch.compile (--compile: compiling
-takes minutes here). Rounds interleave the options so that load drifts hit them alike; the
-figure is the median over all queries. Inputs are a real observation (the sim's first frame
-and joint positions of pose 0) so the numerics are those of an episode.
+autocast (oneDNN; native only on a CPU with AMX / avx512_bf16); 2 intra-op threads;
+torch.compile (--compile: compiling takes 1-2 minutes here). Rounds interleave the options so
+that load drifts hit them alike; the figure is the median over all queries. "repeatable" says
+whether every timed query of an option gave exactly its first query's chunk (an option the
+audit could reproduce needs that). Inputs are a real observation (the sim's first frame and
+joint positions of pose 0) so the numerics are those of an episode.
 """
 import argparse
 import contextlib
@@ -79,25 +81,29 @@ def main() -> int:
         options["torch.compile"] = lambda: run(q, x, m=compiled)
     reference = run(q, x)
     times = {name: [] for name in options}
-    diffs = {}
+    diffs, first, repeatable = {}, {}, dict.fromkeys(options, True)
     for name, fn in options.items():   # warm-up (oneDNN primitive creation) and numerics
         fn()
-        diffs[name] = float((fn() - reference).abs().max())
+        first[name] = fn()
+        diffs[name] = float((first[name] - reference).abs().max())
     for _ in range(args.rounds):
         for name, fn in options.items():
             for _ in range(args.queries // args.rounds or 1):
                 started = time.perf_counter_ns()
-                fn()
+                out = fn()
                 times[name].append(time.perf_counter_ns() - started)
+                repeatable[name] &= torch.equal(out, first[name])
     base = statistics.median(times["baseline (no_grad, fp32, 1 thread)"])
     import os
 
     print(f"model query of {args.checkpoint} ({cfg.variant}, {cfg.image_height_px}x{cfg.image_width_px}, "
           f"chunk {cfg.chunk_size_steps}); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"{'option':38s} {'median ms':>10s} {'vs baseline':>12s} {'max |diff| (normalized)':>24s}")
+    print(f"{'option':38s} {'median ms':>10s} {'vs baseline':>12s} {'max |diff| (normalized)':>24s} "
+          f"{'repeatable':>11s}")
     for name, ts in times.items():
         med = statistics.median(ts)
-        print(f"{name:38s} {med / 1e6:10.2f} {med / base:12.3f} {diffs[name]:24.3g}")
+        print(f"{name:38s} {med / 1e6:10.2f} {med / base:12.3f} {diffs[name]:24.3g} "
+              f"{'yes' if repeatable[name] else 'NO':>11s}")
     return 0
 
 
