@@ -8,20 +8,24 @@ every message with rclpy, side by side in one run (rounds interleaved).
 Two real EpisodeRecorder nodes (one `read_bytes=True`, the default, one `read_bytes=False`)
 get the serialized messages of one episode - what the sim and the policy publish per step:
 joint_states, joint_command, reward, sim_state and one image per camera at the sim config's
-size - through their subscriptions' callbacks, called directly (no DDS, so the figures are the
-callbacks alone: what the recorder's process spends per step beside the sim and the policy).
+size - through their subscriptions' callbacks, called directly (no DDS traffic, in a ROS
+domain of their own unless ROS_DOMAIN_ID is set), so the figures are the callbacks alone: what
+the recorder's process spends per step beside the sim and the policy.
 Prints microseconds per step, per topic and in total (median over the rounds), and checks
 that both recorders kept the same.
 """
 import argparse
+import os
 import pathlib
 import statistics
 import sys
 import time
 
-import numpy as np
-import rclpy
-from rclpy.serialization import serialize_message
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))   # a domain of its own
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -191,3 +191,34 @@ def test_a_recorder_keeps_the_same_with_and_without_the_readers(recorder_pair):
     assert {e: dict(t) for e, t in fast.seen.items()} == {e: dict(t) for e, t in slow.seen.items()}
     assert fast.drops.counts == slow.drops.counts and sum(fast.drops.counts.values()) > 0
     assert fast.finished(1, 10)
+
+
+WRITERS = [  # (writer bytes, the builder's message) for the messages the sim and the policy publish
+    (lambda ep, k, r: cdr.joint_state_cdr(ep, k, *r.standard_normal((3, 14))),
+     lambda ep, k, r: messages.joint_state_msg(ep, k, *r.standard_normal((3, 14)))),
+    (lambda ep, k, r: cdr.command_cdr(ep, k, r.standard_normal(14)),
+     lambda ep, k, r: messages.command_msg(ep, k, r.standard_normal(14))),
+    (lambda ep, k, r: cdr.image_cdr(ep, k, r.integers(0, 256, (1 + k % 7, 1 + ep % 5, 3), np.uint8)),
+     lambda ep, k, r: messages.image_msg(ep, k, r.integers(0, 256, (1 + k % 7, 1 + ep % 5, 3), np.uint8))),
+    (lambda ep, k, r: cdr.reward_cdr(ep, k, k % 5, 4, k % 2 == 1),
+     lambda ep, k, r: messages.reward_msg(ep, k, k % 5, 4, k % 2 == 1)),
+    (lambda ep, k, r: cdr.sim_state_cdr(ep, k, r.standard_normal(k % 40)),
+     lambda ep, k, r: messages.sim_state_msg(ep, k, r.standard_normal(k % 40))),
+    (lambda ep, k, r: cdr.clock_cdr(k), lambda ep, k, r: messages.clock_msg(k)),
+]
+
+
+@pytest.mark.parametrize("index", range(len(WRITERS)))
+def test_the_writers_bytes_are_the_builders_messages(index):
+    """rclpy reads each writer's bytes as exactly the message its builder makes (same length as
+    rclpy's own serialization too), the same step gives the same bytes, and the recorder's
+    readers read them without falling back."""
+    write, build = WRITERS[index]
+    for ep, k in ((0, 0), (1, 1), (3, 17), (12, 399), (stamps.MAX_EPISODE, 123457)):
+        data = write(ep, k, np.random.default_rng(k))
+        msg = build(ep, k, np.random.default_rng(k))
+        assert deserialize_message(data, type(msg)) == msg
+        assert len(data) == len(serialize_message(msg))
+        assert data == write(ep, k, np.random.default_rng(k))   # padding is zeros, not leftovers
+        if type(msg) in READERS:
+            assert _agree(data, type(msg), require_read=True)

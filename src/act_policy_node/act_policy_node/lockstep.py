@@ -37,7 +37,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
-from act_sim_node.contract import messages
+from act_sim_node.contract import cdr, messages
 from act_sim_node.contract.drops import DropLog
 from act_sim_node.contract.qos import COMMAND_QOS, CONTROLLER_QOS
 from act_sim_node.contract.spin import guard
@@ -277,9 +277,9 @@ class LockstepController(Node):
                                f"{' '.join(str(exc).split())}")
             return
         computed = now_ns()
-        msg = messages.command_msg(episode, step, command)
+        data = cdr.command_cdr(episode, step, command)   # messages.command_msg's fields, as bytes
         self.timing.mark("policy publishes command", key)
-        self.pub_command.publish(msg)
+        self.pub_command.publish(data)
         if self.timing.enabled:
             self.timing.add("policy compute", key, computed - started)
             self.timing.add("policy publish", key, now_ns() - computed)

@@ -22,6 +22,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 from std_srvs.srv import Trigger
 
+from .contract import cdr
 from .contract import messages as convert
 from .contract import stamps
 from .contract.drops import DropLog
@@ -159,19 +160,22 @@ class SimNode(Node):
 
     # --------------------------------------------------------------- publish
     def _publish(self, obs) -> None:
+        """Publish step k's observation. The messages go out as CDR bytes written by
+        contract/cdr.py (the fields of contract/messages.py's builders, without building
+        message objects for rclpy to convert: docs/performance.md)."""
         ep, k = self.episode, obs.step
         started = now_ns()
         for cam, image in obs.images.items():
-            msg = convert.image_msg(ep, k, image)
+            data = cdr.image_cdr(ep, k, image)
             self.timing.mark("sim publishes images", (ep, k))
-            self.pub_images[cam].publish(msg)
-        self.pub_state.publish(convert.sim_state_msg(ep, k, self.sim.full_state()))
-        self.pub_reward.publish(convert.reward_msg(ep, k, obs.reward, obs.max_reward, self.sim.done))
-        self.pub_clock.publish(convert.clock_msg(k))
+            self.pub_images[cam].publish(data)
+        self.pub_state.publish(cdr.sim_state_cdr(ep, k, self.sim.full_state()))
+        self.pub_reward.publish(cdr.reward_cdr(ep, k, obs.reward, obs.max_reward, self.sim.done))
+        self.pub_clock.publish(cdr.clock_cdr(k))
         # Joint states last: a client that waits for them knows the step's other topics are out.
-        msg = convert.joint_state_msg(ep, k, obs.qpos, obs.qvel, self.sim.joint_efforts())
+        data = cdr.joint_state_cdr(ep, k, obs.qpos, obs.qvel, self.sim.joint_efforts())
         self.timing.mark("sim publishes joint_states", (ep, k))
-        self.pub_joint_states.publish(msg)
+        self.pub_joint_states.publish(data)
         self.timing.add("sim publish", (ep, k), now_ns() - started)
 
     # --------------------------------------------------------------- command

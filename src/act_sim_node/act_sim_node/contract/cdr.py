@@ -1,4 +1,4 @@
-"""What the recorder needs from a message, read from its serialized CDR bytes without building it.
+"""Messages as serialized CDR bytes: the recorder's readers, and writers for what the nodes publish.
 
 A raw subscription (`raw=True`) hands over the bytes DDS delivered. Deserializing them with
 rclpy only to learn an (episode, step) builds the whole message - for an image, a copy of its
@@ -20,8 +20,17 @@ returned for:
 - a header's frame id that is not plain ASCII without an inner NUL (rclpy would decode
   replacement characters or cut it at the NUL; the contract's frame ids are ASCII).
 
+Writers (`*_cdr`) build the bytes of the messages the sim and the policy publish, with the same
+fields as the builders in messages.py, for `publisher.publish(bytes)`: without the message
+objects for rclpy to convert and serialize, the sim's five messages of a step cost 123 us
+instead of 256, the policy's command 32 instead of 61 (scripts/bench_publish.py, publishing
+without subscribers: a reader's delivery costs both paths alike). Padding bytes are zeros (rclpy leaves
+whatever its buffer held), so the same step gives the same bytes.
+
 `tests/test_cdr.py` checks the readers against rclpy's deserialization on real serialized
-messages, every truncation of them, and random byte corruptions.
+messages, every truncation of them, and random byte corruptions, and that rclpy (and rosbags,
+through the recorded bags of the end-to-end tests) reads every writer's bytes as the message
+the matching builder makes.
 """
 from __future__ import annotations
 
@@ -30,7 +39,10 @@ import sys
 from array import array
 from typing import Optional, Tuple
 
-from .stamps import Key, key_from_header
+import numpy as np
+
+from ..core.constants import JOINT_NAMES
+from .stamps import REWARD_FIELDS, Key, episode_frame_id, key_from_header, stamp_of_step
 
 _U32 = struct.Struct("<I")
 _HEADER = struct.Struct("<iII")         # stamp.sec (int32), stamp.nanosec (uint32), frame_id length
@@ -165,3 +177,131 @@ def float64_multiarray_data(data) -> Optional[array]:
     """std_msgs/Float64MultiArray bytes -> its `data` as rclpy gives it (array('d')), or None
     when the bytes are not verified (deserialize instead)."""
     return _multiarray(data, "d", 8)
+
+
+# ------------------------------------------------------------------------------ writers
+class _Out:
+    """A message's bytes under construction: the CDR_LE encapsulation, then aligned fields."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self):
+        self.buf = bytearray(b"\x00\x01\x00\x00")
+
+    def _align(self, size: int) -> None:
+        pad = -(len(self.buf) - _OFFSET) % size
+        if pad:
+            self.buf += bytes(pad)
+
+    def u32(self, value: int) -> None:
+        self._align(4)
+        self.buf += _U32.pack(value)
+
+    def string(self, text: str) -> None:
+        raw = text.encode("utf-8")
+        self.u32(len(raw) + 1)
+        self.buf += raw
+        self.buf.append(0)
+
+    def header(self, episode: int, step: int) -> None:
+        sec, nanosec = stamp_of_step(step)
+        self._align(4)
+        self.buf += struct.pack("<iI", sec, nanosec)
+        self.string(episode_frame_id(episode))
+
+    def block(self, raw: bytes) -> None:
+        """Bytes written by another _Out from a 4-aligned start (their padding holds at any
+        4-aligned position): the constant parts, e.g. the joint names."""
+        self._align(4)
+        self.buf += raw
+
+    def primitives(self, values: np.ndarray) -> None:
+        """A sequence of one numpy dtype's values (little-endian, C order)."""
+        self.u32(values.size)
+        if values.size:
+            self._align(values.dtype.itemsize)
+            self.buf += values.tobytes()
+
+    def layout(self, label: str, size: int) -> None:
+        """A MultiArrayLayout of one dimension (size = stride), data_offset 0."""
+        self.u32(1)
+        self.string(label)
+        self.u32(size)
+        self.u32(size)
+        self.u32(0)
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+def _names_block() -> bytes:
+    out = _Out()
+    out.u32(len(JOINT_NAMES))
+    for name in JOINT_NAMES:
+        out.string(name)
+    return bytes(out.buf[_OFFSET:])
+
+
+_NAMES = _names_block()
+_ZEROS14 = np.zeros(len(JOINT_NAMES), "<f8")
+
+
+def _f64(values) -> np.ndarray:
+    return np.ascontiguousarray(values, dtype="<f8").reshape(-1)
+
+
+def joint_state_cdr(episode: int, step: int, position, velocity, effort) -> bytes:
+    """messages.joint_state_msg(...) as bytes."""
+    out = _Out()
+    out.header(episode, step)
+    out.block(_NAMES)
+    for values in (position, velocity, effort):
+        out.primitives(_f64(values))
+    return out.bytes()
+
+
+def command_cdr(episode: int, step: int, command) -> bytes:
+    """messages.command_msg(...) as bytes (velocity and effort zeros of the same length)."""
+    position = _f64(command)
+    zeros = _ZEROS14 if position.size == _ZEROS14.size else np.zeros(position.size, "<f8")
+    return joint_state_cdr(episode, step, position, zeros, zeros)
+
+
+def image_cdr(episode: int, step: int, image: np.ndarray) -> bytes:
+    """messages.image_msg(...) as bytes: (H, W, 3) uint8 RGB, encoding rgb8."""
+    pixels = np.ascontiguousarray(image, dtype=np.uint8)
+    out = _Out()
+    out.header(episode, step)
+    out._align(4)
+    out.buf += _IMAGE_SIZE.pack(int(pixels.shape[0]), int(pixels.shape[1]))
+    out.string("rgb8")
+    out.buf.append(0)                            # is_bigendian
+    out.u32(int(pixels.shape[1]) * 3)            # step (bytes per row)
+    out.u32(pixels.size)
+    out.buf += pixels.data.cast("B") if pixels.size else b""
+    return out.bytes()
+
+
+_REWARD_LABEL = ",".join(REWARD_FIELDS)
+
+
+def reward_cdr(episode: int, step: int, reward: int, max_reward: int, done: bool) -> bytes:
+    """messages.reward_msg(...) as bytes."""
+    out = _Out()
+    out.layout(_REWARD_LABEL, len(REWARD_FIELDS))
+    out.primitives(np.array([int(episode), int(step), int(reward), int(max_reward), int(bool(done))], "<i4"))
+    return out.bytes()
+
+
+def sim_state_cdr(episode: int, step: int, state: np.ndarray) -> bytes:
+    """messages.sim_state_msg(...) as bytes: [episode, step, state...] float64."""
+    values = np.concatenate([[episode, step], _f64(state)]).astype("<f8")
+    out = _Out()
+    out.layout("episode,step,mjSTATE_INTEGRATION", values.size)
+    out.primitives(values)
+    return out.bytes()
+
+
+def clock_cdr(step: int) -> bytes:
+    """messages.clock_msg(step) as bytes (rosgraph_msgs/Clock)."""
+    return b"\x00\x01\x00\x00" + struct.pack("<iI", *stamp_of_step(step))
