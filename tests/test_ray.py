@@ -118,6 +118,42 @@ def _actor_raylets():
     return found
 
 
+def _process_table():
+    """{pid: (parent pid, CPU ticks used: user + system)} of every process on this machine."""
+    table = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            table[int(entry)] = (int(fields[1]), int(fields[11]) + int(fields[12]))
+    return table
+
+
+def _tree_ticks(root: int, table) -> int:
+    """CPU ticks of `root` and all its descendants (an actor and the node processes it runs)."""
+    children = {}
+    for pid, (parent, _) in table.items():
+        children.setdefault(parent, []).append(pid)
+    total, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        total += table.get(pid, (0, 0))[1]
+        todo += children.get(pid, [])
+    return total
+
+
+def _busy_actors(actors, window_s: float = 0.5):
+    """The actor pids whose process trees used CPU in the last `window_s` (a sim rendering in
+    lockstep takes most of a core; an actor between episodes, or done, next to none)."""
+    before = _process_table()
+    time.sleep(window_s)
+    after = _process_table()
+    ticks = os.sysconf("SC_CLK_TCK") * window_s
+    return [a for a in actors if _tree_ticks(a, after) - _tree_ticks(a, before) > 0.2 * ticks]
+
+
 #: The suite runs the node-removal fault; ACT_RAY_ALL_FAULTS=1 adds kill -9 of an actor and a
 #: frozen (SIGSTOP) actor, ~1 min each (docs/scaling.md has their output).
 ALL_FAULTS = os.environ.get("ACT_RAY_ALL_FAULTS") == "1"
@@ -145,13 +181,19 @@ def test_fault_mid_run(tmp_path, started, fault):
             time.sleep(0.2)
         actors = _actor_raylets()
         assert len(actors) == 2, actors
+        # The fault must hit an actor with an episode in flight: with 3 poses and 2 actors, the
+        # other one may just have returned its last episode (seen once: nothing rescheduled).
+        busy = []
+        while not busy:
+            assert driver.poll() is None and time.monotonic() < deadline, (tmp_path / "driver.log").read_text()
+            busy = _busy_actors(actors)
         if fault == "remove_node":
             raylets = {node.all_processes["raylet"][0].process.pid: node for node in cluster.worker_nodes}
-            hosting = [raylets[r] for r in actors.values() if r in raylets]
-            victim = next((n for n in hosting if n is not spare), hosting[0])
+            victim = raylets[actors[busy[0]]]
+            assert victim is not spare
             cluster.remove_node(victim, allow_graceful=False)
         else:
-            os.kill(min(actors), signal.SIGKILL if fault == "kill9" else signal.SIGSTOP)
+            os.kill(busy[0], signal.SIGKILL if fault == "kill9" else signal.SIGSTOP)
         driver.wait(timeout=400)
     finally:
         if driver.poll() is None:
