@@ -6,8 +6,8 @@ side in one run (rounds interleaved).
     source env.sh && python scripts/bench_publish.py [--steps 400] [--rounds 5] \
         [--sim-config config/sim_cpu.yaml]
 
-Real rclpy publishers with the contract's QoS, in a ROS domain of their own (ROS_DOMAIN_ID is
-set to a free-looking id unless already set) and without subscribers, so the figures are the
+Real rclpy publishers with the contract's QoS, in a ROS domain of their own (one the harness's
+domain lock gives, unless ROS_DOMAIN_ID is set) and without subscribers, so the figures are the
 publishing process's own cost: building the message, rclpy's conversion and serialization,
 and Fast DDS's write of the same payload (a matched reader adds the same delivery work to both
 paths). Prints microseconds per step (median over the rounds) and checks that both paths give
@@ -31,7 +31,11 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sim-config", default=str(ROOT / "config/sim_cpu.yaml"))
     args = parser.parse_args()
-    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+    from act_eval_orchestrator.launch import claim_ros_domain
+
+    if "ROS_DOMAIN_ID" not in os.environ:   # a domain of its own, held until exit
+        domain = claim_ros_domain()
+        os.environ["ROS_DOMAIN_ID"] = str(domain.domain)
     import rclpy
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock

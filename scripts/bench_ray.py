@@ -49,27 +49,15 @@ def timed_run(args) -> float:
     return time.perf_counter() - started
 
 
-def _cpu_seconds(pids) -> float:
-    """utime + stime of the live processes `pids`, seconds (from /proc/<pid>/stat)."""
-    total, tick = 0, os.sysconf("SC_CLK_TCK")
-    for pid in pids:
-        try:
-            fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += int(fields[11]) + int(fields[12])
-    return total / tick
-
-
 def idle_daemon_load(seconds: float) -> float:
     """CPU seconds per second that this process's descendants (the Ray cluster it started; no
     run is going on) use over `seconds`: 1.0 = one core busy."""
-    from act_eval_orchestrator.ray_cluster import _descendants
+    from act_eval_orchestrator.ray_cluster import cpu_seconds, descendants
 
-    pids = _descendants(os.getpid())
-    before = _cpu_seconds(pids)
+    pids = descendants(os.getpid())
+    before = cpu_seconds(pids)
     time.sleep(seconds)
-    return (_cpu_seconds(pids) - before) / seconds
+    return (cpu_seconds(pids) - before) / seconds
 
 
 def commit_cost(bag_dir: pathlib.Path, tmp: pathlib.Path, repeats: int = 3):

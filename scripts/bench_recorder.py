@@ -21,11 +21,9 @@ import statistics
 import sys
 import time
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))   # a domain of its own
-
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
+import numpy as np
+import rclpy
+from rclpy.serialization import serialize_message
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -57,9 +55,13 @@ def main() -> int:
     parser.add_argument("--image-mode", default="every_k", choices=["all", "every_k", "none"])
     parser.add_argument("--every-k", type=int, default=20)
     args = parser.parse_args()
+    from act_eval_orchestrator.launch import claim_ros_domain
     from act_eval_orchestrator.recorder import EpisodeRecorder
     from act_sim_node.core.config import load_sim_config
 
+    if "ROS_DOMAIN_ID" not in os.environ:   # a domain of its own, held until exit
+        domain = claim_ros_domain()
+        os.environ["ROS_DOMAIN_ID"] = str(domain.domain)
     cfg = load_sim_config(args.sim_config)
     cameras = list(cfg.cameras)
     stream = episode_bytes(args.steps, cameras, cfg.image_height_px, cfg.image_width_px)

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 from act_eval_orchestrator.core.bagfile import read_bag_messages
-from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, start_cluster
+from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, cpu_seconds, descendants, start_cluster
 from nodeproc import ROOT
 
 STEPS = 150   # long enough that a node removed after the first bag still interrupts an episode on an idle machine
@@ -118,40 +118,14 @@ def _actor_raylets():
     return found
 
 
-def _process_table():
-    """{pid: (parent pid, CPU ticks used: user + system)} of every process on this machine."""
-    table = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                fields = pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            table[int(entry)] = (int(fields[1]), int(fields[11]) + int(fields[12]))
-    return table
-
-
-def _tree_ticks(root: int, table) -> int:
-    """CPU ticks of `root` and all its descendants (an actor and the node processes it runs)."""
-    children = {}
-    for pid, (parent, _) in table.items():
-        children.setdefault(parent, []).append(pid)
-    total, todo = 0, [root]
-    while todo:
-        pid = todo.pop()
-        total += table.get(pid, (0, 0))[1]
-        todo += children.get(pid, [])
-    return total
-
-
 def _busy_actors(actors, window_s: float = 0.5):
-    """The actor pids whose process trees used CPU in the last `window_s` (a sim rendering in
-    lockstep takes most of a core; an actor between episodes, or done, next to none)."""
-    before = _process_table()
+    """The actor pids whose process trees (the actor and the node processes it runs) used CPU
+    in the last `window_s`: a sim rendering in lockstep takes most of a core, an actor between
+    episodes, or done, next to none."""
+    trees = {a: [a, *descendants(a)] for a in actors}
+    before = {a: cpu_seconds(pids) for a, pids in trees.items()}
     time.sleep(window_s)
-    after = _process_table()
-    ticks = os.sysconf("SC_CLK_TCK") * window_s
-    return [a for a in actors if _tree_ticks(a, after) - _tree_ticks(a, before) > 0.2 * ticks]
+    return [a for a, pids in trees.items() if cpu_seconds(pids) - before[a] > 0.2 * window_s]
 
 
 #: The suite runs the node-removal fault; ACT_RAY_ALL_FAULTS=1 adds kill -9 of an actor and a

@@ -14,7 +14,7 @@ from ray.cluster_utils import Cluster
 OBJECT_STORE_MB = 80
 
 
-def _descendants(pid: int) -> list:
+def descendants(pid: int) -> list:
     """Pids of the processes below `pid` (from /proc), children first."""
     children = {}
     for entry in os.listdir("/proc"):
@@ -32,6 +32,19 @@ def _descendants(pid: int) -> list:
     return out
 
 
+def cpu_seconds(pids) -> float:
+    """utime + stime of the live processes `pids`, seconds (from /proc/<pid>/stat; a process
+    gone meanwhile counts 0)."""
+    total, tick = 0, os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        try:
+            fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])
+    return total / tick
+
+
 def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int = OBJECT_STORE_MB,
                   head_cpus: int = 0) -> Cluster:
     """Head with `head_cpus` CPUs (0: only the driver's node) + `worker_nodes` nodes of 1 CPU
@@ -42,7 +55,7 @@ def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     store = object_store_mb * 2 ** 20
     for attempt in range(1, attempts + 1):
-        before = set(_descendants(os.getpid()))
+        before = set(descendants(os.getpid()))
         c = None
         try:
             c = Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "object_store_memory": store,
@@ -53,7 +66,7 @@ def start_cluster(worker_nodes: int = 2, attempts: int = 3, object_store_mb: int
         except Exception:   # noqa: BLE001 - Ray raises a bare Exception on a start-up timeout
             if c is not None:
                 c.shutdown()
-            for pid in set(_descendants(os.getpid())) - before:
+            for pid in set(descendants(os.getpid())) - before:
                 try:
                     os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:

@@ -36,7 +36,7 @@ import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
-from act_policy_node.core.execution import MAX_POLICY_THREADS, ExecutionConfig
+from act_policy_node.core.execution import ExecutionConfig, check_num_threads
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
@@ -147,9 +147,10 @@ class ArmConfig:
         where = f"arm {self.name}"
         if not isinstance(self.device, str) or not re.match(r"^(cpu|cuda(:\d+)?)$", self.device):
             raise ExperimentError(f"{where}: device={self.device!r}, expected cpu or cuda[:N]")
-        if not _is_int(self.num_threads) or not 1 <= self.num_threads <= MAX_POLICY_THREADS:
-            raise ExperimentError(f"{where}: num_threads={self.num_threads!r}, expected an integer "
-                                  f"from 1 to {MAX_POLICY_THREADS}")
+        try:
+            check_num_threads(self.num_threads)
+        except ValueError as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
         if self.num_threads != 1 and not policy_kind(self.policy).needs_checkpoint:
             raise ExperimentError(f"{where}: num_threads is for policies with a checkpoint, not "
                                   f"{self.policy}")

@@ -42,12 +42,14 @@ from typing import Optional, Tuple
 import numpy as np
 
 from ..core.constants import JOINT_NAMES
-from .stamps import REWARD_FIELDS, Key, episode_frame_id, key_from_header, stamp_of_step
+from .stamps import (REWARD_FIELDS, REWARD_LABEL, SIM_STATE_LABEL, Key, episode_frame_id, key_from_header,
+                     stamp_of_step)
 
 _U32 = struct.Struct("<I")
-_HEADER = struct.Struct("<iII")         # stamp.sec (int32), stamp.nanosec (uint32), frame_id length
+_STAMP = struct.Struct("<iI")           # builtin_interfaces/Time: sec (int32), nanosec (uint32)
+_HEADER = struct.Struct("<iII")         # a Header's stamp, then its frame_id's length
 _IMAGE_SIZE = struct.Struct("<II")      # height, width
-_CDR_LE = b"\x00\x01"
+_ENCAPSULATION = b"\x00\x01\x00\x00"   # CDR_LE, options 0
 #: The pixel / int32 / float64 arrays are read as native arrays, so only where those match CDR.
 _NATIVE_LITTLE = sys.byteorder == "little" and array("i").itemsize == 4 and array("d").itemsize == 8
 _OFFSET = 4                              # alignment counts from the end of the encapsulation
@@ -63,7 +65,7 @@ class _Walk:
     __slots__ = ("buf", "pos", "end")
 
     def __init__(self, data):
-        if not _NATIVE_LITTLE or len(data) < _OFFSET or bytes(data[:2]) != _CDR_LE:
+        if not _NATIVE_LITTLE or len(data) < _OFFSET or bytes(data[:2]) != _ENCAPSULATION[:2]:
             raise _Unverified
         self.buf, self.pos, self.end = data, _OFFSET, len(data)
 
@@ -186,7 +188,7 @@ class _Out:
     __slots__ = ("buf",)
 
     def __init__(self):
-        self.buf = bytearray(b"\x00\x01\x00\x00")
+        self.buf = bytearray(_ENCAPSULATION)
 
     def _align(self, size: int) -> None:
         pad = -(len(self.buf) - _OFFSET) % size
@@ -204,9 +206,8 @@ class _Out:
         self.buf.append(0)
 
     def header(self, episode: int, step: int) -> None:
-        sec, nanosec = stamp_of_step(step)
         self._align(4)
-        self.buf += struct.pack("<iI", sec, nanosec)
+        self.buf += _STAMP.pack(*stamp_of_step(step))
         self.string(episode_frame_id(episode))
 
     def block(self, raw: bytes) -> None:
@@ -243,7 +244,6 @@ def _names_block() -> bytes:
 
 
 _NAMES = _names_block()
-_ZEROS14 = np.zeros(len(JOINT_NAMES), "<f8")
 
 
 def _f64(values) -> np.ndarray:
@@ -263,7 +263,7 @@ def joint_state_cdr(episode: int, step: int, position, velocity, effort) -> byte
 def command_cdr(episode: int, step: int, command) -> bytes:
     """messages.command_msg(...) as bytes (velocity and effort zeros of the same length)."""
     position = _f64(command)
-    zeros = _ZEROS14 if position.size == _ZEROS14.size else np.zeros(position.size, "<f8")
+    zeros = np.zeros(position.size, "<f8")
     return joint_state_cdr(episode, step, position, zeros, zeros)
 
 
@@ -282,13 +282,10 @@ def image_cdr(episode: int, step: int, image: np.ndarray) -> bytes:
     return out.bytes()
 
 
-_REWARD_LABEL = ",".join(REWARD_FIELDS)
-
-
 def reward_cdr(episode: int, step: int, reward: int, max_reward: int, done: bool) -> bytes:
     """messages.reward_msg(...) as bytes."""
     out = _Out()
-    out.layout(_REWARD_LABEL, len(REWARD_FIELDS))
+    out.layout(REWARD_LABEL, len(REWARD_FIELDS))
     out.primitives(np.array([int(episode), int(step), int(reward), int(max_reward), int(bool(done))], "<i4"))
     return out.bytes()
 
@@ -297,11 +294,11 @@ def sim_state_cdr(episode: int, step: int, state: np.ndarray) -> bytes:
     """messages.sim_state_msg(...) as bytes: [episode, step, state...] float64."""
     values = np.concatenate([[episode, step], _f64(state)]).astype("<f8")
     out = _Out()
-    out.layout("episode,step,mjSTATE_INTEGRATION", values.size)
+    out.layout(SIM_STATE_LABEL, values.size)
     out.primitives(values)
     return out.bytes()
 
 
 def clock_cdr(step: int) -> bytes:
     """messages.clock_msg(step) as bytes (rosgraph_msgs/Clock)."""
-    return b"\x00\x01\x00\x00" + struct.pack("<iI", *stamp_of_step(step))
+    return _ENCAPSULATION + _STAMP.pack(*stamp_of_step(step))

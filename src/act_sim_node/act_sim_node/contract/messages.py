@@ -18,8 +18,9 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray, MultiArrayDimension
 
 from ..core.constants import JOINT_NAMES, N_JOINTS
-from .stamps import (CONTROL_PERIOD_NS, REWARD_FIELDS, Key, episode_frame_id, episode_from_frame_id,  # noqa: F401
-                     key_from_header, key_from_values, reward_from_values, stamp_of_step, step_from_stamp)
+from .stamps import (CONTROL_PERIOD_NS, REWARD_FIELDS, REWARD_LABEL, SIM_STATE_LABEL, Key,  # noqa: F401
+                     episode_frame_id, episode_from_frame_id, key_from_header, key_from_values,
+                     reward_from_values, stamp_of_step, step_from_stamp)
 
 #: Images larger than this on either side are refused (a guard against hostile publishers).
 MAX_IMAGE_SIDE_PX = 4096
@@ -122,7 +123,7 @@ def image_msg(episode: int, step: int, image: np.ndarray) -> Image:
 
 def reward_msg(episode: int, step: int, reward: int, max_reward: int, done: bool) -> Int32MultiArray:
     msg = Int32MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(REWARD_FIELDS), size=len(REWARD_FIELDS),
+    msg.layout.dim = [MultiArrayDimension(label=REWARD_LABEL, size=len(REWARD_FIELDS),
                                           stride=len(REWARD_FIELDS))]
     msg.data = [int(episode), int(step), int(reward), int(max_reward), int(bool(done))]
     return msg
@@ -131,7 +132,7 @@ def reward_msg(episode: int, step: int, reward: int, max_reward: int, done: bool
 def sim_state_msg(episode: int, step: int, state: np.ndarray) -> Float64MultiArray:
     """Full MuJoCo state of step k as [episode, step, state...] (float64, exact)."""
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label="episode,step,mjSTATE_INTEGRATION", size=2 + state.size,
+    msg.layout.dim = [MultiArrayDimension(label=SIM_STATE_LABEL, size=2 + state.size,
                                           stride=2 + state.size)]
     msg.data = np.concatenate([[episode, step], np.asarray(state, np.float64)]).tolist()
     return msg

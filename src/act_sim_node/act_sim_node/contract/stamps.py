@@ -25,6 +25,9 @@ FRAME_ID_PREFIX = "episode_"
 MAX_FRAME_ID_CHARS = len(FRAME_ID_PREFIX) + len(str(MAX_EPISODE))
 #: Field names of the `reward` values, in order.
 REWARD_FIELDS = ("episode", "step", "reward", "max_reward", "done")
+#: The one dimension label of the `reward` and the `sim_state` messages' layouts.
+REWARD_LABEL = ",".join(REWARD_FIELDS)
+SIM_STATE_LABEL = "episode,step,mjSTATE_INTEGRATION"
 _ASCII_DIGITS = frozenset("0123456789")
 
 Key = Tuple[int, int]
