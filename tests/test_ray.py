@@ -139,8 +139,8 @@ OPTIONAL = pytest.mark.skipif(not ALL_FAULTS, reason="set ACT_RAY_ALL_FAULTS=1 f
 def test_fault_mid_run(tmp_path, started, fault):
     """Once the first bag is in, a busy actor's node is removed (remove_node), the actor is
     killed with SIGKILL (kill9) or frozen with SIGSTOP (hang: the driver finds it silent and
-    kills it): its episode is rescheduled, Ray restarts the actor (on the spare node when its
-    own is gone), and the run ends with exactly the local run's bags."""
+    kills it): its episode is rescheduled, Ray restarts the actor (on the node without an actor
+    when its own is gone), and the run ends with exactly the local run's bags."""
     local_run, cluster = started
     spare = cluster.add_node(num_cpus=1, object_store_memory=OBJECT_STORE_MB * 2 ** 20)
     folder = tmp_path / "bags" / "tiny_ray"
@@ -164,7 +164,9 @@ def test_fault_mid_run(tmp_path, started, fault):
         if fault == "remove_node":
             raylets = {node.all_processes["raylet"][0].process.pid: node for node in cluster.worker_nodes}
             victim = raylets[actors[busy[0]]]
-            assert victim is not spare
+            # Ray may have placed an actor on the node added above: the node left without an
+            # actor, whichever it is, is where the restarted actor goes.
+            assert len(set(raylets) - set(actors.values())) == 1, (raylets, actors)
             cluster.remove_node(victim, allow_graceful=False)
         else:
             os.kill(busy[0], signal.SIGKILL if fault == "kill9" else signal.SIGSTOP)
