@@ -5,7 +5,7 @@ the time of a ROS step goes.
 
     source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best [more ...]] \
         [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown] \
-        [--executors events single] [--threads 1 2]
+        [--executors events single] [--threads 1 2] [--torch-compile off inductor_frozen]
 
 Default checkpoint: zoo/cpu_encoder_s0/best when present, else an untrained model of the
 `cpu` preset (inference cost does not depend on the weights). `--lerobot-untrained` adds a
@@ -19,7 +19,9 @@ to MCAP.
 
 `--threads 1 2` repeats every run with the arm's `num_threads` at each count (the policy node
 and the in-process policy alike; the count is part of the numerics, so each ROS run is compared
-with the in-process loop at its own count).
+with the in-process loop at its own count). `--torch-compile off inductor_frozen` does the same
+for the arm's `torch_compile` (the node compiles at its start, the in-process policy before its
+loop; compile time is in neither episode time, it is printed as the run's wall time).
 
 The breakdown (on unless --no-breakdown) sets ACT_TIMING_DIR for the run, so every node and
 the recorder keep per-step durations and time marks (act_sim_node.contract.timing); it adds
@@ -223,6 +225,8 @@ def main() -> int:
                              "default: the harness's default")
     parser.add_argument("--threads", nargs="+", type=int, default=[1],
                         help="the arm's num_threads (policy node and in-process); several: one run each")
+    parser.add_argument("--torch-compile", nargs="+", default=["off"], choices=["off", "inductor_frozen"],
+                        help="the arm's torch_compile (policy node and in-process); several: one run each")
     parser.add_argument("--no-breakdown", action="store_true", help="no per-step timing (ratios only)")
     parser.add_argument("--json", default=None, help="also write all figures to this JSON file")
     args = parser.parse_args()
@@ -258,23 +262,25 @@ def main() -> int:
     for index, checkpoint in enumerate(checkpoints):
         kind = f"{index}:{checkpoint_format(checkpoint)}"   # in the labels when there are several
         for mode in args.modes:
-            for threads in args.threads:
+            for threads, compiled in [(t, c) for t in args.threads for c in args.torch_compile]:
                 torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
                 policy = load_policy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
+                policy.compile_model(compiled)
                 local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
                 for executor in args.executors:
                     if executor:
                         os.environ[EXECUTOR_ENV] = executor
                     label = (f"{kind}/" if len(checkpoints) > 1 else "") + f"{mode}/{executor_name()}" + \
-                        (f"/{threads} threads" if args.threads != [1] else "")
+                        (f"/{threads} threads" if args.threads != [1] else "") + \
+                        (f"/{compiled}" if args.torch_compile != ["off"] else "")
                     results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local,
-                                             local_rows, run_main, RunRequest, n_steps, threads, index)
+                                             local_rows, run_main, RunRequest, n_steps, threads, index, compiled)
     torch.set_num_threads(1)
-    print(f"\n{'[checkpoint/]execution/executor':36s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} "
+    print(f"\n{'[checkpoint/]execution/executor[/options]':44s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} "
           f"{'ROS/in-process':>15s} {'ROS episodes/min':>17s} {'run wall s':>11s}")
     for mode, r in results.items():
         lo, ro = float(np.mean(r["in_process_s"])), float(np.mean(r["ros_s"]))
-        print(f"{mode:36s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
+        print(f"{mode:44s} {lo:16.2f} {ro:10.2f} {ro / lo:15.3f} {60.0 / ro:17.1f} {r['run_wall_s']:11.1f}")
     print_breakdown(args, results, sim_cfg)
     print(f"(bags and timing files of this run: {tmp}); load average now {os.getloadavg()[0]:.2f}")
     if args.json:
@@ -283,16 +289,16 @@ def main() -> int:
 
 
 def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps,
-            threads=1, index=0):
+            threads=1, index=0, compiled="off"):
     """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
     from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
 
-    name = f"bench_c{index}_{mode}_{executor}_t{threads}"
+    name = f"bench_c{index}_{mode}_{executor}_t{threads}_{compiled}"
     exp = {"name": name, "task": "transfer_cube", "pose_suite": str(suite),
            "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
            "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,
            "arms": [{"name": mode, "policy": "act", "execution": mode, "num_threads": threads,
-                     "checkpoints": {0: str(checkpoint)}}]}
+                     "torch_compile": compiled, "checkpoints": {0: str(checkpoint)}}]}
     exp_path = tmp / f"{name}.yaml"
     exp_path.write_text(json.dumps(exp))
     timing_dir = tmp / f"timing_{name}"

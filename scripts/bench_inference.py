@@ -3,12 +3,14 @@
 with how far each option's chunk is from the baseline's (0 = bit-identical).
 
     source env.sh && python scripts/bench_inference.py [--checkpoint zoo/cpu_encoder_s0/best] \
-        [--queries 30] [--rounds 3] [--compile]
+        [--queries 30] [--rounds 3] [--compile [MODE ...]] [--freeze]
 
 Options (each alone, on top of the baseline: torch.no_grad, fp32, 1 intra-op thread, NCHW -
 what the policy node runs): torch.inference_mode; channels_last (model and input); bf16
 autocast (oneDNN; native only on a CPU with AMX / avx512_bf16); 2 intra-op threads;
-torch.compile (--compile: compiling takes 1-2 minutes here). Rounds interleave the options so
+torch.compile (--compile: its default mode; --compile default max-autotune: one row per mode;
+--freeze: with inductor's freezing, which folds the weights into the graph as constants;
+compiling takes 1-2 minutes a mode here). Rounds interleave the options so
 that load drifts hit them alike; the figure is the median over all queries. "repeatable" says
 whether every timed query of an option gave exactly its first query's chunk (an option the
 audit could reproduce needs that). Inputs are a real observation (the sim's first frame and
@@ -32,7 +34,9 @@ def main() -> int:
     parser.add_argument("--checkpoint", default=str(ROOT / "zoo/cpu_encoder_s0/best"))
     parser.add_argument("--queries", type=int, default=30)
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--compile", action="store_true")
+    parser.add_argument("--compile", nargs="*", default=None, metavar="MODE",
+                        help="torch.compile modes to time (none given: default)")
+    parser.add_argument("--freeze", action="store_true", help="inductor freezing for --compile")
     args = parser.parse_args()
     import yaml
 
@@ -72,13 +76,19 @@ def main() -> int:
         "bf16 autocast": lambda: run(q, x, autocast=True),
         "2 intra-op threads": lambda: run(q, x, threads=2),
     }
-    if args.compile:
-        compiled = copy.deepcopy(model)
-        compiled.predict_chunk = torch.compile(compiled.predict_chunk)
-        started = time.perf_counter()
-        run(q, x, m=compiled)
-        print(f"torch.compile: first call (compiling) {time.perf_counter() - started:.1f} s", flush=True)
-        options["torch.compile"] = lambda: run(q, x, m=compiled)
+    if args.compile is not None:
+        if args.freeze:
+            import torch._inductor.config as inductor_config
+
+            inductor_config.freezing = True
+        for mode in args.compile or ["default"]:
+            compiled = copy.deepcopy(model)
+            compiled.predict_chunk = torch.compile(compiled.predict_chunk, mode=mode)
+            started = time.perf_counter()
+            run(q, x, m=compiled)
+            label = f"torch.compile {mode}" + (" frozen" if args.freeze else "")
+            print(f"{label}: first call (compiling) {time.perf_counter() - started:.1f} s", flush=True)
+            options[label] = lambda m=compiled: run(q, x, m=m)
     reference = run(q, x)
     times = {name: [] for name in options}
     diffs, first, repeatable = {}, {}, dict.fromkeys(options, True)

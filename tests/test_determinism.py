@@ -1,5 +1,5 @@
 """A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
-pose, checkpoint, execution mode, inference threads), for 10 poses of each task."""
+pose, checkpoint, execution mode, inference threads, torch_compile), for 10 poses of each task."""
 import json
 
 import numpy as np
@@ -24,14 +24,17 @@ def checkpoint(tmp_path_factory):
     return train_tiny(tmp_path_factory.mktemp("det"))
 
 
-@pytest.mark.parametrize("task, execution, threads, poses", [
-    ("transfer_cube", "temporal_ensemble", 1, 10), ("insertion", "chunked", 1, 10),
-    # an arm's num_threads reaches the policy node and is reproduced in process and by the audit
-    ("transfer_cube", "temporal_ensemble", 2, 3)])
-def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses):
+@pytest.mark.parametrize("task, execution, threads, poses, compiled", [
+    ("transfer_cube", "temporal_ensemble", 1, 10, "off"), ("insertion", "chunked", 1, 10, "off"),
+    # an arm's num_threads and torch_compile reach the policy node and are reproduced in process
+    # and by the audit
+    ("transfer_cube", "temporal_ensemble", 2, 3, "off"),
+    ("transfer_cube", "temporal_ensemble", 1, 3, "inductor_frozen")])
+def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses, compiled):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     arm = {"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)},
-           **({"num_threads": threads} if threads != 1 else {})}
+           **({"num_threads": threads} if threads != 1 else {}),
+           **({"torch_compile": compiled} if compiled != "off" else {})}
     exp = {"name": f"det_{task}", "task": task, "pose_suite": str(ROOT / f"config/poses/{task}_50.yaml"),
            "pose_indices": list(range(poses)), "episode_length_steps": STEPS,
            "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none", "arms": [arm]}
@@ -41,15 +44,18 @@ def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, executio
     torch.set_num_threads(threads)
     try:
         policy = ActPolicy(checkpoint, execution=ExecutionConfig(execution))
+        policy.compile_model(compiled)
         sim = make_sim(task, load_sim_config(tmp_path / "sim.yaml"), STEPS)
         folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
         assert len(folders) == poses
         compare_with_in_process(folders, sim, policy)
-        if threads != 1:
+        if threads != 1 or compiled != "off":
             record = json.loads((tmp_path / "bags" / f"det_{task}" / "experiment.json").read_text())
-            assert record["arms"][0]["num_threads"] == threads
+            assert record["arms"][0].get("num_threads", 1) == threads
+            assert record["arms"][0].get("torch_compile", "off") == compiled
             logs = "".join(p.read_text() for p in (tmp_path / "bags" / f"det_{task}" / "logs").glob("act_seed0*.log"))
-            assert f"num_threads {threads}" in logs    # the node ran with the arm's count
+            # the node ran with the arm's count and mode
+            assert f"num_threads {threads}; torch_compile {compiled}" in logs
             report = audit_experiment(tmp_path / "bags" / f"det_{task}", repolicy=True)
             assert report.problems == [] and report.summary["repolicy_checked"] == poses
     finally:

@@ -58,6 +58,22 @@ def test_a_bad_num_threads_stops_the_policy_node_with_one_line(tmp_path, value, 
     assert len(lines) == 1 and lines[0].startswith("policy: error: ") and re.search(cause, lines[0]), node.stderr
 
 
+@pytest.mark.parametrize("value, cause", [
+    ("max-autotune", r"^policy: error: parameter torch_compile must be one of \('off', 'inductor_frozen'\), "
+                     r"got 'max-autotune'$"),
+    ("on", r"^policy: error: .*'torch_compile'.*BOOL"),      # YAML reads `on` as true: rclpy's type check
+])
+def test_a_bad_torch_compile_stops_the_policy_node_with_one_line(tmp_path, value, cause):
+    """`-p torch_compile:=max-autotune`: exit 2 and one line naming the parameter (and the
+    modes it takes), before the checkpoint is loaded."""
+    node = subprocess.run(["ros2", "run", "act_policy_node", "policy", "--ros-args", "-p",
+                           f"checkpoint:={tmp_path / 'absent'}", "-p", f"torch_compile:={value}"],
+                          capture_output=True, text=True, timeout=120)
+    lines = node.stderr.strip().splitlines()
+    assert node.returncode == 2, node.stdout + node.stderr
+    assert len(lines) == 1 and re.search(cause, lines[0]), node.stderr
+
+
 def test_yaml_tags_in_an_experiment_are_refused(tmp_path):
     marker = tmp_path / "pwned"
     path = tmp_path / "exp.yaml"

@@ -38,6 +38,9 @@ MAX_EPISODE_ATTEMPTS = 3
 HANG_TIMEOUT_S = 5.0
 #: Allowance for the first step after a (re)start: checkpoint loading, first inference.
 FIRST_STEP_TIMEOUT_S = 60.0
+#: Added to it when the policy node compiles its model first (an arm's `torch_compile`): 35-51 s
+#: for the cpu preset on an idle 2-core machine, longer beside other workers.
+TORCH_COMPILE_ALLOWANCE_S = 300.0
 
 
 class Controller:

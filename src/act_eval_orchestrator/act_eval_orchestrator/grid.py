@@ -28,7 +28,7 @@ from .core.experiment import (Episode, episode_grid, episode_relpath, experiment
 from .core.experiment_record import check_experiment_record, write_experiment_record
 from .core.policy_kinds import policy_kind
 from .core.scoring import score_episode
-from .episode import (FIRST_STEP_TIMEOUT_S, HANG_TIMEOUT_S, MAX_EPISODE_ATTEMPTS, Controller,
+from .episode import (FIRST_STEP_TIMEOUT_S, HANG_TIMEOUT_S, MAX_EPISODE_ATTEMPTS, TORCH_COMPILE_ALLOWANCE_S, Controller,
                       EpisodeFailed, IncompleteRecording, run_episode)
 from .launch import DomainLock, NodeProcess, claim_ros_domain, remove_orphaned_shm
 from .recorder import EpisodeRecorder
@@ -129,12 +129,22 @@ class NodeManager:
         #: first sim, above every id a replaced one may have used after a restart.
         self.first_episode_id = 0
         #: True until a node started last has served one whole episode: its first step may
-        #: include checkpoint loading, so it gets FIRST_STEP_TIMEOUT_S instead of HANG_TIMEOUT_S.
+        #: include checkpoint loading (and compiling): see `step_timeout_s`.
         self.fresh = True
         #: Fast DDS files every node process of this run mapped (NodeProcess.remember_shm):
         #: those of a killed node that a live process still mapped when it died (this
         #: process's recorder reads from them) are left then, and removed at close.
         self.remembered_shm: set = set()
+
+    @property
+    def step_timeout_s(self) -> float:
+        """How long the episode may go without a message: HANG_TIMEOUT_S, or for fresh nodes
+        FIRST_STEP_TIMEOUT_S, plus TORCH_COMPILE_ALLOWANCE_S when the policy compiles first."""
+        if not self.fresh:
+            return HANG_TIMEOUT_S
+        arm = self.arms.get(self.current[0]) if self.current else None
+        compiles = arm is not None and getattr(arm, "torch_compile", "off") != "off"
+        return FIRST_STEP_TIMEOUT_S + (TORCH_COMPILE_ALLOWANCE_S if compiles else 0.0)
 
     @property
     def processes(self) -> List[NodeProcess]:
@@ -268,7 +278,7 @@ class CellRunner:
             try:
                 if not self.attach:
                     nodes.use(e.arm, e.seed)
-                first_step_s = FIRST_STEP_TIMEOUT_S if nodes.fresh else HANG_TIMEOUT_S
+                first_step_s = nodes.step_timeout_s
                 data = run_episode(self.controller, pose, self.steps, nodes.processes,
                                    first_step_timeout_s=first_step_s, on_connected=nodes.remember_shm)
                 nodes.fresh = False

@@ -109,7 +109,7 @@ class EpisodeActor:
         runner = self.runner
         if name == "episode" and runner is not None:
             last = max(since, runner.recorder.last_activity)
-            allowed = FIRST_STEP_TIMEOUT_S if runner.nodes.fresh else HANG_TIMEOUT_S
+            allowed = runner.nodes.step_timeout_s
         return {"idle_s": time.monotonic() - last, "allowed_s": allowed + HANG_TIMEOUT_S, "phase": name}
 
     def run_cell(self, cell: Episode, commit: str) -> dict:

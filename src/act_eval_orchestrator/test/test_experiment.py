@@ -192,3 +192,25 @@ def test_num_threads_is_checked_recorded_only_off_its_default_and_part_of_the_ha
     scripted = {"name": "s", "task": "insertion", "pose_suite": "config/poses/ins.yaml",
                 "arms": [{"name": "scripted", "policy": "scripted", "num_threads": 2}]}
     assert "num_threads is for policies with a checkpoint, not scripted" in _error(root, scripted)
+
+
+def test_torch_compile_is_checked_recorded_only_off_its_default_and_part_of_the_hash(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    default = load_experiment(_write(root, values), root=root)
+    assert all(arm.torch_compile == "off" for arm in default.arms)
+    assert all("torch_compile" not in arm for arm in default.to_dict()["arms"])  # earlier hashes hold
+    values["arms"][0]["torch_compile"] = "off"
+    assert experiment_hash(load_experiment(_write(root, values, "off.yaml"), root=root)) == experiment_hash(default)
+    values["arms"][0]["torch_compile"] = "inductor_frozen"
+    frozen = load_experiment(_write(root, values, "frozen.yaml"), root=root)
+    assert frozen.arms[0].torch_compile == "inductor_frozen"
+    assert frozen.to_dict()["arms"][0]["torch_compile"] == "inductor_frozen"
+    assert experiment_hash(frozen) != experiment_hash(default)
+    for bad in ("max-autotune", "", True, 1):
+        values["arms"][0]["torch_compile"] = bad
+        assert "torch_compile" in _error(root, values)
+    values["arms"][0].update(torch_compile="inductor_frozen", device="cuda")
+    assert "torch_compile inductor_frozen is for device cpu, not cuda" in _error(root, values)
+    scripted = {"name": "s", "task": "insertion", "pose_suite": "config/poses/ins.yaml",
+                "arms": [{"name": "scripted", "policy": "scripted", "torch_compile": "inductor_frozen"}]}
+    assert "torch_compile is for policies with a checkpoint, not scripted" in _error(root, scripted)

@@ -9,7 +9,10 @@ execution (chunked | temporal_ensemble), n_action_steps
 defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
 (cpu | cuda); num_threads (CPU intra-op threads, 1..MAX_POLICY_THREADS: part of the numerics, so commands are
 bit-identical to the in-process policy at the same count, and 1 and 2 threads differ in the
-last bits; an experiment arm's `num_threads`). A bad checkpoint or setting: one line, exit 2.
+last bits; an experiment arm's `num_threads`); torch_compile (off | inductor_frozen: the model
+query compiled by torch.compile with freezing, CPU only, compiled before the node serves - up
+to a minute for the cpu preset on 2 cores; part of the numerics too, an arm's `torch_compile`).
+A bad checkpoint or setting: one line, exit 2.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ from act_sim_node.contract.spin import spin_node
 from act_sim_node.contract.timing import now_ns
 
 from .core.checkpoint import CheckpointError
-from .core.execution import ExecutionConfig, check_num_threads
+from .core.execution import ExecutionConfig, check_num_threads, check_torch_compile
 from .core.policy_loader import load_policy
 from .lockstep import LockstepController
 
@@ -33,15 +36,18 @@ class ActPolicyNode(LockstepController):
              for name, default in ExecutionConfig().to_ros_params().items()})
         device = self.declare_parameter("device", "cpu").value
         threads = self.declare_parameter("num_threads", 1).value
+        torch_compile = self.declare_parameter("torch_compile", "off").value
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")
         try:
             torch.set_num_threads(check_num_threads(threads))
+            check_torch_compile(torch_compile)
         except ValueError as exc:
             raise ValueError(f"parameter {exc}") from None
         self.execution = execution
         self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
+        self.policy.compile_model(torch_compile)    # before the first step arrives
         self.add_camera_subscriptions(self.policy.camera_names)
         self._timing_key = None
         if self.timing.enabled:  # split `compute` into the model query and the rest
@@ -50,7 +56,8 @@ class ActPolicyNode(LockstepController):
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
             f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
-            f"cameras {self.policy.camera_names}; num_threads {torch.get_num_threads()}")
+            f"cameras {self.policy.camera_names}; num_threads {torch.get_num_threads()}; "
+            f"torch_compile {self.policy.torch_compile}")
 
     def _timed(self, predict_chunk):
         def timed_predict_chunk(*args, **kwargs):

@@ -56,3 +56,29 @@ def test_reset_and_the_camera_check_are_shared(stem):
     policy.act(np.zeros(14), {"top": np.zeros((24, 32, 3), np.uint8)})
     np.testing.assert_array_equal(_commands(policy), first)   # _commands resets first
     assert len(policy.sha256) == 64
+
+
+def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
+    """compile_model("inductor_frozen") compiles before the first query; its commands are
+    within float32 rounding of eager ones, and two policies compiled alike agree bit for bit
+    (what lets the audit re-run an arm with its mode)."""
+    eager = ActPolicy(stem, ExecutionConfig("temporal_ensemble"))
+    assert eager.torch_compile == "off"
+    first, second = (ActPolicy(stem, ExecutionConfig("temporal_ensemble")) for _ in range(2))
+    for policy in (first, second):
+        policy.compile_model("inductor_frozen")
+        assert policy.torch_compile == "inductor_frozen" and policy.queries == 0   # warm-up not counted
+    compiled = _commands(first)
+    np.testing.assert_allclose(compiled, _commands(eager), rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(_commands(second), compiled)
+    np.testing.assert_array_equal(_commands(first), compiled)   # and run after run
+
+
+def test_torch_compile_refuses_unknown_modes_and_other_devices(stem):
+    policy = ActPolicy(stem)
+    with pytest.raises(ValueError, match=r"torch_compile must be one of \('off', 'inductor_frozen'\), got 'max-autotune'"):
+        policy.compile_model("max-autotune")
+    policy.device = "cuda"   # as a policy loaded on a GPU would be (none here)
+    with pytest.raises(ValueError, match="torch_compile inductor_frozen is for device cpu, not cuda"):
+        policy.compile_model("inductor_frozen")
+    assert policy.torch_compile == "off"

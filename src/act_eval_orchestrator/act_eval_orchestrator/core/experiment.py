@@ -36,7 +36,7 @@ import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
-from act_policy_node.core.execution import ExecutionConfig, check_num_threads
+from act_policy_node.core.execution import ExecutionConfig, check_num_threads, check_torch_compile
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
@@ -89,6 +89,11 @@ class ArmConfig:
             the numerics: 1 and 2 threads give commands that differ in the last bits, and each
             count is reproducible, so the audit re-runs each arm with its count (docs/performance.md).
             Left out of `to_dict` at the default 1, so earlier experiments keep their hash.
+        torch_compile: how the policy's model query runs (the policy node's `torch_compile`,
+            act_policy_node.core.execution.TORCH_COMPILE_MODES): "off" (eager, the default) or
+            "inductor_frozen" (torch.compile with freezing, CPU only, compiled when the node
+            starts; only for kinds with a checkpoint). Part of the numerics like num_threads,
+            so the audit re-runs each arm with its mode; left out of `to_dict` when "off".
         checkpoints: {training seed: checkpoint path without extension} (kinds that need a
             checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
         seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
@@ -100,20 +105,23 @@ class ArmConfig:
     execution_config: ExecutionConfig
     device: str
     num_threads: int
+    torch_compile: str
     checkpoints: Dict[int, str]
     seeds: Optional[List[int]]
 
     #: An arm's keys in experiment configs and in experiment.json (`to_dict`): the parameters
     #: of __init__, which the config loader checks keys and types against.
     KEYS = ("name", "policy", "execution", "n_action_steps", "ensemble_k", "device", "num_threads",
-            "checkpoints", "seeds")
+            "torch_compile", "checkpoints", "seeds")
 
     def __init__(self, name: str, policy: str = "act", execution: Any = _UNSET,
                  n_action_steps: Any = _UNSET, ensemble_k: Any = _UNSET, device: str = "cpu",
-                 num_threads: int = 1, checkpoints: Optional[Dict[int, str]] = None, seeds: Optional[List[int]] = None):
+                 num_threads: int = 1, torch_compile: str = "off", checkpoints: Optional[Dict[int, str]] = None,
+                 seeds: Optional[List[int]] = None):
         """`execution` is a mode string (with `n_action_steps` / `ensemble_k` beside it, as in
         the YAML) or an ExecutionConfig (then without them)."""
         self.name, self.policy, self.device, self.num_threads = name, policy, device, num_threads
+        self.torch_compile = torch_compile
         self.checkpoints = {} if checkpoints is None else checkpoints
         self.seeds = seeds
         _check_safe_name(self.name, "arms.name")
@@ -141,6 +149,8 @@ class ArmConfig:
                "seeds": None if self.seeds is None else list(self.seeds)}
         if self.num_threads != 1:   # the default stays out: earlier experiments keep their hash
             out["num_threads"] = self.num_threads
+        if self.torch_compile != "off":
+            out["torch_compile"] = self.torch_compile
         return out
 
     def _check(self) -> None:
@@ -154,6 +164,17 @@ class ArmConfig:
         if self.num_threads != 1 and not policy_kind(self.policy).needs_checkpoint:
             raise ExperimentError(f"{where}: num_threads is for policies with a checkpoint, not "
                                   f"{self.policy}")
+        try:
+            check_torch_compile(self.torch_compile)
+        except ValueError as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
+        if self.torch_compile != "off":
+            if not policy_kind(self.policy).needs_checkpoint:
+                raise ExperimentError(f"{where}: torch_compile is for policies with a checkpoint, "
+                                      f"not {self.policy}")
+            if self.device != "cpu":
+                raise ExperimentError(f"{where}: torch_compile {self.torch_compile} is for device "
+                                      f"cpu, not {self.device}")
         if not isinstance(self.checkpoints, dict):
             raise ExperimentError(f"{where}: checkpoints must be a mapping seed -> path")
         checkpoints = {}

@@ -61,14 +61,15 @@ class PolicyKind:
 # ---------------------------------------------------------------------------------- act
 def _act_params(arm, seed: int, task: str, steps: int) -> Dict[str, object]:
     return {"checkpoint": str(_resolve(arm.checkpoints[seed])), **arm.execution_config.to_ros_params(),
-            "device": arm.device, "num_threads": arm.num_threads}
+            "device": arm.device, "num_threads": arm.num_threads, "torch_compile": arm.torch_compile}
 
 
 class ActRePolicy:
-    """The ACT checkpoint of (arm, seed) with the arm's execution settings, inference threads
-    and device, as the policy node runs it."""
+    """The ACT checkpoint of (arm, seed) with the arm's execution settings, inference threads,
+    torch_compile mode and device, as the policy node runs it."""
 
-    def __init__(self, checkpoint_path, execution, device: str = "cpu", num_threads: int = 1):
+    def __init__(self, checkpoint_path, execution, device: str = "cpu", num_threads: int = 1,
+                 torch_compile: str = "off"):
         import torch
 
         from act_policy_node.core.policy_loader import load_policy
@@ -77,6 +78,7 @@ class ActRePolicy:
         torch.set_num_threads(int(num_threads))
         # ours or a LeRobot pretrained_model folder, as the node chooses (docs/lerobot.md)
         self.policy = load_policy(checkpoint_path, execution=execution, device=device)
+        self.policy.compile_model(torch_compile)    # as the node does, before its first query
         self.cameras: Tuple[str, ...] = tuple(self.policy.camera_names)
 
     def reset(self, full_state: np.ndarray) -> None:
@@ -88,7 +90,7 @@ class ActRePolicy:
 
 def _act_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ActRePolicy:
     return ActRePolicy(_resolve(arm.checkpoints[seed], root), arm.execution_config, arm.device,
-                       arm.num_threads)
+                       arm.num_threads, arm.torch_compile)
 
 
 # ----------------------------------------------------------------------------- scripted

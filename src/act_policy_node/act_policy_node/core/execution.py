@@ -40,6 +40,22 @@ def check_num_threads(value) -> int:
     return value
 
 
+#: How a served policy's model query is run (an experiment arm's `torch_compile`, the node's
+#: `torch_compile` parameter): "off" = eager PyTorch; "inductor_frozen" = torch.compile with
+#: inductor on the CPU and freezing (weights folded in as constants, oneDNN's prepacked
+#: layouts), compiled and warmed up once when the policy is loaded. Part of the numerics (the
+#: commands differ from eager ones in the last bits and are reproducible), so it is recorded
+#: with the arm and re-run by the audit (docs/performance.md).
+TORCH_COMPILE_MODES = ("off", "inductor_frozen")
+
+
+def check_torch_compile(value) -> str:
+    """`value` as one of TORCH_COMPILE_MODES; ValueError (one line) otherwise."""
+    if not isinstance(value, str) or value not in TORCH_COMPILE_MODES:
+        raise ValueError(f"torch_compile must be one of {TORCH_COMPILE_MODES}, got {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class ExecutionConfig:
     """How action chunks become commands: the one home of these settings.

@@ -8,9 +8,10 @@ implement `predict_chunk` / `act`.
 """
 from __future__ import annotations
 
+import shutil
 from typing import Mapping
 
-from .execution import ExecutionConfig, make_executor
+from .execution import ExecutionConfig, check_torch_compile, make_executor
 
 
 class ServedPolicy:
@@ -19,7 +20,8 @@ class ServedPolicy:
     Attributes (set by `_serve`): `checkpoint` (has `.sha256`), `config` (our PolicyConfig),
     `execution_config`, `execution` (its mode string), `executor`, `camera_names` (the
     checkpoint's cameras, in the order the model takes them), `device`, `queries` (model
-    queries since the last reset).
+    queries since the last reset), `torch_compile` (how queries run: "off" until
+    `compile_model`).
     """
 
     def _serve(self, checkpoint, execution: ExecutionConfig, device: str) -> None:
@@ -33,6 +35,40 @@ class ServedPolicy:
         self.executor = make_executor(execution, self.config.chunk_size_steps)
         self.camera_names = list(self.config.camera_names)
         self.queries = 0
+        self.torch_compile = "off"
+
+    def compile_model(self, mode: str) -> None:
+        """Run every later model query as `mode` says (execution.TORCH_COMPILE_MODES).
+
+        "inductor_frozen": torch.compile the model's `predict_chunk` with inductor, freezing on
+        (weights become constants, so oneDNN can use prepacked layouts), static shapes and the
+        C++ compiled in this process; then query it once with zeros of the query's shapes
+        (state (1, state_dim), images (1, cameras, 3, H, W)), so the compilation (seconds to a
+        minute) happens here and not at an episode's first step. CPU only. ValueError (one line)
+        for an unknown mode, another device, no C++ compiler, or a compilation that fails.
+        """
+        check_torch_compile(mode)
+        if mode == "off":
+            return
+        if self.device != "cpu":
+            raise ValueError(f"torch_compile {mode} is for device cpu, not {self.device}")
+        if not any(shutil.which(c) for c in ("g++", "c++", "clang++")):
+            raise ValueError(f"torch_compile {mode} needs a C++ compiler (g++, c++ or clang++) on PATH")
+        import torch
+
+        compiled = torch.compile(self.model.predict_chunk, dynamic=False,
+                                 options={"freezing": True, "compile_threads": 1})
+        state = torch.zeros(1, self.config.state_dim)
+        images = torch.zeros(1, len(self.camera_names), 3, self.config.image_height_px,
+                             self.config.image_width_px)
+        try:
+            with torch.no_grad():    # as every query runs: freezing applies to inference only
+                compiled(state, images)
+        except Exception as exc:  # noqa: BLE001 - inductor raises many kinds; one line for the user
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            raise ValueError(f"torch_compile {mode} failed: {type(exc).__name__}: {first}") from None
+        self.model.predict_chunk = compiled
+        self.torch_compile = mode
 
     @property
     def sha256(self) -> str:
