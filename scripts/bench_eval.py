@@ -225,7 +225,7 @@ def main() -> int:
                              "default: the harness's default")
     parser.add_argument("--threads", nargs="+", type=int, default=[1],
                         help="the arm's num_threads (policy node and in-process); several: one run each")
-    parser.add_argument("--torch-compile", nargs="+", default=["off"], choices=["off", "inductor_frozen"],
+    parser.add_argument("--torch-compile", nargs="+", default=["eager"], choices=["eager", "inductor_frozen"],
                         help="the arm's torch_compile (policy node and in-process); several: one run each")
     parser.add_argument("--no-breakdown", action="store_true", help="no per-step timing (ratios only)")
     parser.add_argument("--json", default=None, help="also write all figures to this JSON file")
@@ -272,7 +272,7 @@ def main() -> int:
                         os.environ[EXECUTOR_ENV] = executor
                     label = (f"{kind}/" if len(checkpoints) > 1 else "") + f"{mode}/{executor_name()}" + \
                         (f"/{threads} threads" if args.threads != [1] else "") + \
-                        (f"/{compiled}" if args.torch_compile != ["off"] else "")
+                        (f"/{compiled}" if args.torch_compile != ["eager"] else "")
                     results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local,
                                              local_rows, run_main, RunRequest, n_steps, threads, index, compiled)
     torch.set_num_threads(1)
@@ -289,7 +289,7 @@ def main() -> int:
 
 
 def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps,
-            threads=1, index=0, compiled="off"):
+            threads=1, index=0, compiled="eager"):
     """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
     from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
 

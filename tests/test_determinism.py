@@ -25,16 +25,16 @@ def checkpoint(tmp_path_factory):
 
 
 @pytest.mark.parametrize("task, execution, threads, poses, compiled", [
-    ("transfer_cube", "temporal_ensemble", 1, 10, "off"), ("insertion", "chunked", 1, 10, "off"),
+    ("transfer_cube", "temporal_ensemble", 1, 10, "eager"), ("insertion", "chunked", 1, 10, "eager"),
     # an arm's num_threads and torch_compile reach the policy node and are reproduced in process
     # and by the audit
-    ("transfer_cube", "temporal_ensemble", 2, 3, "off"),
+    ("transfer_cube", "temporal_ensemble", 2, 3, "eager"),
     ("transfer_cube", "temporal_ensemble", 1, 3, "inductor_frozen")])
 def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses, compiled):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     arm = {"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)},
            **({"num_threads": threads} if threads != 1 else {}),
-           **({"torch_compile": compiled} if compiled != "off" else {})}
+           **({"torch_compile": compiled} if compiled != "eager" else {})}
     exp = {"name": f"det_{task}", "task": task, "pose_suite": str(ROOT / f"config/poses/{task}_50.yaml"),
            "pose_indices": list(range(poses)), "episode_length_steps": STEPS,
            "sim_config": str(tmp_path / "sim.yaml"), "record_images": "none", "arms": [arm]}
@@ -49,10 +49,10 @@ def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, executio
         folders = sorted((tmp_path / "bags" / f"det_{task}" / "act" / "seed0").glob("pose*"))
         assert len(folders) == poses
         compare_with_in_process(folders, sim, policy)
-        if threads != 1 or compiled != "off":
+        if threads != 1 or compiled != "eager":
             record = json.loads((tmp_path / "bags" / f"det_{task}" / "experiment.json").read_text())
             assert record["arms"][0].get("num_threads", 1) == threads
-            assert record["arms"][0].get("torch_compile", "off") == compiled
+            assert record["arms"][0].get("torch_compile", "eager") == compiled
             logs = "".join(p.read_text() for p in (tmp_path / "bags" / f"det_{task}" / "logs").glob("act_seed0*.log"))
             # the node ran with the arm's count and mode
             assert f"num_threads {threads}; torch_compile {compiled}" in logs

@@ -9,6 +9,7 @@ import subprocess
 import time
 
 import psutil
+import yaml
 import pytest
 
 from act_eval_orchestrator.launch import (DOMAIN_IDS, NodeProcess, claim_ros_domain, domain_lock_path,
@@ -154,3 +155,24 @@ def test_dirty_checkout_is_recorded_dirty_and_a_changed_config_is_refused_first(
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "different config named 'dirty'" in lines[0], out.stderr
     assert (bags / "dirty/results.md").stat().st_mtime_ns == report
+
+
+@pytest.mark.parametrize("value", ["off", "it's: 1"])
+def test_string_parameters_reach_a_node_as_the_same_string(tmp_path, value):
+    """NodeProcess passes `-p name:=literal`, which rcl reads as YAML: a string YAML would read
+    as a bool, a number, null or a mapping is quoted, so the node sees the string itself (here
+    the policy node's torch_compile check echoes what it got)."""
+    from act_eval_orchestrator.launch import format_param
+
+    for text in ("off", "on", "123", "null", "a: b", "it's", "[x]", "#", "plain", "zoo/x/best"):
+        assert yaml.safe_load(format_param(text)) == text
+        assert yaml.safe_load(format_param(["a,b", text])) == ["a,b", text]
+    assert format_param("zoo/x/best") == "zoo/x/best"   # what needs no quotes gets none
+    node = NodeProcess("act_policy_node", "policy", {"checkpoint": str(tmp_path / "absent"), "torch_compile": value},
+                       tmp_path / "policy.log")
+    try:
+        node.proc.wait(timeout=60)
+    finally:
+        node.stop()
+    assert node.proc.returncode == 2
+    assert f"parameter torch_compile must be one of ('eager', 'inductor_frozen'), got {value!r}" in node.log_tail()

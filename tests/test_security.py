@@ -59,7 +59,7 @@ def test_a_bad_num_threads_stops_the_policy_node_with_one_line(tmp_path, value, 
 
 
 @pytest.mark.parametrize("value, cause", [
-    ("max-autotune", r"^policy: error: parameter torch_compile must be one of \('off', 'inductor_frozen'\), "
+    ("max-autotune", r"^policy: error: parameter torch_compile must be one of \('eager', 'inductor_frozen'\), "
                      r"got 'max-autotune'$"),
     ("on", r"^policy: error: .*'torch_compile'.*BOOL"),      # YAML reads `on` as true: rclpy's type check
 ])

@@ -143,7 +143,7 @@ class NodeManager:
         if not self.fresh:
             return HANG_TIMEOUT_S
         arm = self.arms.get(self.current[0]) if self.current else None
-        compiles = arm is not None and getattr(arm, "torch_compile", "off") != "off"
+        compiles = arm is not None and getattr(arm, "torch_compile", "eager") != "eager"
         return FIRST_STEP_TIMEOUT_S + (TORCH_COMPILE_ALLOWANCE_S if compiles else 0.0)
 
     @property

@@ -22,6 +22,8 @@ import tempfile
 import time
 from typing import Dict, Optional, Sequence
 
+import yaml
+
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 
@@ -37,13 +39,34 @@ def executable_path(package: str, executable: str) -> str:
 
 
 def format_param(value) -> str:
-    """A Python value as a `-p name:=value` literal (floats stay floats in arrays)."""
+    """A Python value as a `-p name:=value` literal (floats stay floats in arrays).
+
+    rcl reads the literal as YAML, so a string that YAML would read as something else (`off`
+    and `on` are booleans, `123` an integer, `null` nothing, `a: b` a mapping) is written
+    single-quoted, the YAML form that keeps it a string."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(repr(float(v)) if isinstance(v, (int, float)) and not isinstance(v, bool)
-                               else repr(str(v)) for v in value) + "]"
+                               else _single_quoted(str(v)) for v in value) + "]"
+    if isinstance(value, str):
+        return _yaml_string(value)
     return str(value)
+
+
+def _yaml_string(text: str) -> str:
+    """`text` as it is when YAML reads it back as the same string, else single-quoted."""
+    try:
+        if yaml.safe_load(text) == text and "'" not in text and '"' not in text:
+            return text
+    except yaml.YAMLError:
+        pass
+    return _single_quoted(text)
+
+
+def _single_quoted(text: str) -> str:
+    """YAML's single-quoted scalar: no escapes but '' for a quote (inside a flow sequence too)."""
+    return "'" + text.replace("'", "''") + "'"
 
 
 PR_SET_PDEATHSIG = 1   # <linux/prctl.h>

@@ -197,9 +197,9 @@ def test_num_threads_is_checked_recorded_only_off_its_default_and_part_of_the_ha
 def test_torch_compile_is_checked_recorded_only_off_its_default_and_part_of_the_hash(root):
     values = experiment_values(root, "config/poses/cube.yaml")
     default = load_experiment(_write(root, values), root=root)
-    assert all(arm.torch_compile == "off" for arm in default.arms)
+    assert all(arm.torch_compile == "eager" for arm in default.arms)
     assert all("torch_compile" not in arm for arm in default.to_dict()["arms"])  # earlier hashes hold
-    values["arms"][0]["torch_compile"] = "off"
+    values["arms"][0]["torch_compile"] = "eager"
     assert experiment_hash(load_experiment(_write(root, values, "off.yaml"), root=root)) == experiment_hash(default)
     values["arms"][0]["torch_compile"] = "inductor_frozen"
     frozen = load_experiment(_write(root, values, "frozen.yaml"), root=root)

@@ -20,7 +20,7 @@ def test_node_params_are_the_runners():
                     checkpoints={0: "zoo/x/best"})
     assert policy_kind("act").node_params(arm, 0, "transfer_cube", 400) == {
         "checkpoint": str(resolve_path("zoo/x/best")), "execution": "chunked", "n_action_steps": 0,
-        "ensemble_k": 0.01, "device": "cpu", "num_threads": 1, "torch_compile": "off"}
+        "ensemble_k": 0.01, "device": "cpu", "num_threads": 1, "torch_compile": "eager"}
     assert policy_kind("act").execution_record(arm) == "chunked"
     threaded = ArmConfig(name="t", policy="act", num_threads=2, checkpoints={0: "zoo/x/best"})
     assert policy_kind("act").node_params(threaded, 0, "transfer_cube", 400)["num_threads"] == 2

@@ -9,7 +9,7 @@ execution (chunked | temporal_ensemble), n_action_steps
 defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_params`; device
 (cpu | cuda); num_threads (CPU intra-op threads, 1..MAX_POLICY_THREADS: part of the numerics, so commands are
 bit-identical to the in-process policy at the same count, and 1 and 2 threads differ in the
-last bits; an experiment arm's `num_threads`); torch_compile (off | inductor_frozen: the model
+last bits; an experiment arm's `num_threads`); torch_compile (eager | inductor_frozen: the model
 query compiled by torch.compile with freezing, CPU only, compiled before the node serves - up
 to a minute for the cpu preset on 2 cores; part of the numerics too, an arm's `torch_compile`).
 A bad checkpoint or setting: one line, exit 2.
@@ -36,7 +36,7 @@ class ActPolicyNode(LockstepController):
              for name, default in ExecutionConfig().to_ros_params().items()})
         device = self.declare_parameter("device", "cpu").value
         threads = self.declare_parameter("num_threads", 1).value
-        torch_compile = self.declare_parameter("torch_compile", "off").value
+        torch_compile = self.declare_parameter("torch_compile", "eager").value
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")

@@ -63,7 +63,7 @@ def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
     within float32 rounding of eager ones, and two policies compiled alike agree bit for bit
     (what lets the audit re-run an arm with its mode)."""
     eager = ActPolicy(stem, ExecutionConfig("temporal_ensemble"))
-    assert eager.torch_compile == "off"
+    assert eager.torch_compile == "eager"
     first, second = (ActPolicy(stem, ExecutionConfig("temporal_ensemble")) for _ in range(2))
     for policy in (first, second):
         policy.compile_model("inductor_frozen")
@@ -76,9 +76,9 @@ def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
 
 def test_torch_compile_refuses_unknown_modes_and_other_devices(stem):
     policy = ActPolicy(stem)
-    with pytest.raises(ValueError, match=r"torch_compile must be one of \('off', 'inductor_frozen'\), got 'max-autotune'"):
+    with pytest.raises(ValueError, match=r"torch_compile must be one of \('eager', 'inductor_frozen'\), got 'max-autotune'"):
         policy.compile_model("max-autotune")
     policy.device = "cuda"   # as a policy loaded on a GPU would be (none here)
     with pytest.raises(ValueError, match="torch_compile inductor_frozen is for device cpu, not cuda"):
         policy.compile_model("inductor_frozen")
-    assert policy.torch_compile == "off"
+    assert policy.torch_compile == "eager"

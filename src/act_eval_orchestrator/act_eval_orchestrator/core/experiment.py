@@ -90,10 +90,10 @@ class ArmConfig:
             count is reproducible, so the audit re-runs each arm with its count (docs/performance.md).
             Left out of `to_dict` at the default 1, so earlier experiments keep their hash.
         torch_compile: how the policy's model query runs (the policy node's `torch_compile`,
-            act_policy_node.core.execution.TORCH_COMPILE_MODES): "off" (eager, the default) or
+            act_policy_node.core.execution.TORCH_COMPILE_MODES): "eager" (plain PyTorch, the default) or
             "inductor_frozen" (torch.compile with freezing, CPU only, compiled when the node
             starts; only for kinds with a checkpoint). Part of the numerics like num_threads,
-            so the audit re-runs each arm with its mode; left out of `to_dict` when "off".
+            so the audit re-runs each arm with its mode; left out of `to_dict` when "eager".
         checkpoints: {training seed: checkpoint path without extension} (kinds that need a
             checkpoint, e.g. act); the files <path>.safetensors and <path>.json must both exist.
         seeds: training seeds; the checkpoint keys where the kind needs checkpoints, else [0]
@@ -116,7 +116,7 @@ class ArmConfig:
 
     def __init__(self, name: str, policy: str = "act", execution: Any = _UNSET,
                  n_action_steps: Any = _UNSET, ensemble_k: Any = _UNSET, device: str = "cpu",
-                 num_threads: int = 1, torch_compile: str = "off", checkpoints: Optional[Dict[int, str]] = None,
+                 num_threads: int = 1, torch_compile: str = "eager", checkpoints: Optional[Dict[int, str]] = None,
                  seeds: Optional[List[int]] = None):
         """`execution` is a mode string (with `n_action_steps` / `ensemble_k` beside it, as in
         the YAML) or an ExecutionConfig (then without them)."""
@@ -149,7 +149,7 @@ class ArmConfig:
                "seeds": None if self.seeds is None else list(self.seeds)}
         if self.num_threads != 1:   # the default stays out: earlier experiments keep their hash
             out["num_threads"] = self.num_threads
-        if self.torch_compile != "off":
+        if self.torch_compile != "eager":
             out["torch_compile"] = self.torch_compile
         return out
 
@@ -168,7 +168,7 @@ class ArmConfig:
             check_torch_compile(self.torch_compile)
         except ValueError as exc:
             raise ExperimentError(f"{where}: {exc}") from None
-        if self.torch_compile != "off":
+        if self.torch_compile != "eager":
             if not policy_kind(self.policy).needs_checkpoint:
                 raise ExperimentError(f"{where}: torch_compile is for policies with a checkpoint, "
                                       f"not {self.policy}")

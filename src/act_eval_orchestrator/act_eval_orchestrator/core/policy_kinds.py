@@ -69,7 +69,7 @@ class ActRePolicy:
     torch_compile mode and device, as the policy node runs it."""
 
     def __init__(self, checkpoint_path, execution, device: str = "cpu", num_threads: int = 1,
-                 torch_compile: str = "off"):
+                 torch_compile: str = "eager"):
         import torch
 
         from act_policy_node.core.policy_loader import load_policy

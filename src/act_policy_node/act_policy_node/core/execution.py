@@ -41,12 +41,12 @@ def check_num_threads(value) -> int:
 
 
 #: How a served policy's model query is run (an experiment arm's `torch_compile`, the node's
-#: `torch_compile` parameter): "off" = eager PyTorch; "inductor_frozen" = torch.compile with
+#: `torch_compile` parameter): "eager" = plain PyTorch; "inductor_frozen" = torch.compile with
 #: inductor on the CPU and freezing (weights folded in as constants, oneDNN's prepacked
 #: layouts), compiled and warmed up once when the policy is loaded. Part of the numerics (the
 #: commands differ from eager ones in the last bits and are reproducible), so it is recorded
 #: with the arm and re-run by the audit (docs/performance.md).
-TORCH_COMPILE_MODES = ("off", "inductor_frozen")
+TORCH_COMPILE_MODES = ("eager", "inductor_frozen")
 
 
 def check_torch_compile(value) -> str:

@@ -20,7 +20,7 @@ class ServedPolicy:
     Attributes (set by `_serve`): `checkpoint` (has `.sha256`), `config` (our PolicyConfig),
     `execution_config`, `execution` (its mode string), `executor`, `camera_names` (the
     checkpoint's cameras, in the order the model takes them), `device`, `queries` (model
-    queries since the last reset), `torch_compile` (how queries run: "off" until
+    queries since the last reset), `torch_compile` (how queries run: "eager" until
     `compile_model`).
     """
 
@@ -35,7 +35,7 @@ class ServedPolicy:
         self.executor = make_executor(execution, self.config.chunk_size_steps)
         self.camera_names = list(self.config.camera_names)
         self.queries = 0
-        self.torch_compile = "off"
+        self.torch_compile = "eager"
 
     def compile_model(self, mode: str) -> None:
         """Run every later model query as `mode` says (execution.TORCH_COMPILE_MODES).
@@ -48,7 +48,7 @@ class ServedPolicy:
         for an unknown mode, another device, no C++ compiler, or a compilation that fails.
         """
         check_torch_compile(mode)
-        if mode == "off":
+        if mode == "eager":
             return
         if self.device != "cpu":
             raise ValueError(f"torch_compile {mode} is for device cpu, not {self.device}")
