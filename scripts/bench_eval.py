@@ -110,7 +110,7 @@ def _ms(values_ns, n_steps: int):
 def in_process_breakdown(sim, policy, poses, steps, rollout):
     """Wall time per episode of the in-process loop, and its per-step render / model / policy
     durations (wrappers around the same objects; ~3 clock reads per step)."""
-    render, predict = sim.render, policy.model.predict_chunk
+    render, predict = sim.render, policy.model_query
     act = policy.act
     rows = {"render": [], "model": [], "policy act": []}
 
@@ -122,12 +122,12 @@ def in_process_breakdown(sim, policy, poses, steps, rollout):
             return out
         return call
 
-    sim.render, policy.model.predict_chunk, policy.act = timed(render, "render"), timed(predict, "model"), \
+    sim.render, policy.model_query, policy.act = timed(render, "render"), timed(predict, "model"), \
         timed(act, "policy act")
     try:
         walls = [rollout(sim, policy, pose, steps)["wall_time_s"] for pose in poses]
     finally:
-        del sim.render, policy.model.predict_chunk, policy.act
+        del sim.render, policy.model_query, policy.act
     return walls, rows
 
 

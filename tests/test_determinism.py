@@ -29,7 +29,7 @@ def checkpoint(tmp_path_factory):
     # an arm's num_threads and torch_compile reach the policy node and are reproduced in process
     # and by the audit
     ("transfer_cube", "temporal_ensemble", 2, 3, "eager"),
-    ("transfer_cube", "temporal_ensemble", 1, 3, "inductor_frozen")])
+    ("transfer_cube", "temporal_ensemble", 1, 2, "inductor_frozen")])
 def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses, compiled):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     arm = {"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)},

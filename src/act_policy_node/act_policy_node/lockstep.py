@@ -62,7 +62,11 @@ def _new_slot() -> dict:
 class LockstepController(Node):
     """Base class: subclasses implement `reset_episode()` and `compute_command(...)`."""
 
-    def __init__(self, name: str, cameras: Sequence[str] = (), want_sim_state: bool = False):
+    def __init__(self, name: str, cameras: Sequence[str] = (), want_sim_state: bool = False,
+                 command_publisher: bool = True):
+        """`command_publisher=False`: the subclass calls `create_command_publisher()` itself once
+        it can answer (e.g. after loading and compiling a checkpoint), so that a recorder, which
+        waits until every recorded topic has a publisher, starts an episode only then."""
         super().__init__(name)
         self.cameras = []
         self._pending: Dict[Key, dict] = {}   # keys the episode rule accepts
@@ -84,8 +88,15 @@ class LockstepController(Node):
         self.add_camera_subscriptions(cameras)
         if want_sim_state:
             self._subscribe(Float64MultiArray, "sim_state", self._on_sim_state)
-        self.pub_command = self.create_publisher(JointState, "joint_command", COMMAND_QOS)
+        self.pub_command = None
+        if command_publisher:
+            self.create_command_publisher()
         self.create_timer(RESYNC_AFTER_S / 4, guard(self._resync_if_quiet, self.drops, "internal error (resync)"))
+
+    def create_command_publisher(self) -> None:
+        """Advertise `joint_command` (once)."""
+        if self.pub_command is None:
+            self.pub_command = self.create_publisher(JointState, "joint_command", COMMAND_QOS)
 
     def _subscribe(self, msg_type, topic: str, callback) -> None:
         self.create_subscription(msg_type, topic, guard(callback, self.drops, f"internal error ({topic})"),

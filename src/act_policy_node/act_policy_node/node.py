@@ -29,7 +29,9 @@ from .lockstep import LockstepController
 
 class ActPolicyNode(LockstepController):
     def __init__(self):
-        super().__init__("act_policy")  # camera subscriptions follow once the checkpoint is read
+        # camera subscriptions follow once the checkpoint is read, the command publisher once
+        # the policy can answer: the runner's recorder starts an episode only then
+        super().__init__("act_policy", command_publisher=False)
         checkpoint = self.declare_parameter("checkpoint", "").value
         execution = ExecutionConfig.from_ros_params(
             {name: self.declare_parameter(name, default).value
@@ -49,9 +51,10 @@ class ActPolicyNode(LockstepController):
         self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
         self.policy.compile_model(torch_compile)    # before the first step arrives
         self.add_camera_subscriptions(self.policy.camera_names)
+        self.create_command_publisher()
         self._timing_key = None
         if self.timing.enabled:  # split `compute` into the model query and the rest
-            self.policy.model.predict_chunk = self._timed(self.policy.model.predict_chunk)
+            self.policy.model_query = self._timed(self.policy.model_query)
         self.get_logger().info(
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
             f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "

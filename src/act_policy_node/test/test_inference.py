@@ -60,18 +60,24 @@ def test_reset_and_the_camera_check_are_shared(stem):
 
 def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
     """compile_model("inductor_frozen") compiles before the first query; its commands are
-    within float32 rounding of eager ones, and two policies compiled alike agree bit for bit
-    (what lets the audit re-run an arm with its mode)."""
+    within float32 rounding of eager ones and the same run after run (what lets the audit
+    re-run an arm with its mode; that another process compiles to the same commands is
+    tests/test_determinism.py's compiled case)."""
     eager = ActPolicy(stem, ExecutionConfig("temporal_ensemble"))
     assert eager.torch_compile == "eager"
-    first, second = (ActPolicy(stem, ExecutionConfig("temporal_ensemble")) for _ in range(2))
-    for policy in (first, second):
-        policy.compile_model("inductor_frozen")
-        assert policy.torch_compile == "inductor_frozen" and policy.queries == 0   # warm-up not counted
-    compiled = _commands(first)
+    policy = ActPolicy(stem, ExecutionConfig("temporal_ensemble"))
+    policy.compile_model("inductor_frozen")
+    assert policy.torch_compile == "inductor_frozen" and policy.queries == 0   # warm-up not counted
+    from torch._dynamo.utils import counters
+
+    frames_compiled = counters["frames"]["ok"]
+    compiled = _commands(policy)
+    # the warm-up compiled what the queries run (same shapes, layout, grad mode, module): the
+    # first real query compiles nothing again (it did once, when the model was changed after)
+    assert counters["frames"]["ok"] == frames_compiled
     np.testing.assert_allclose(compiled, _commands(eager), rtol=0, atol=1e-5)
-    np.testing.assert_array_equal(_commands(second), compiled)
-    np.testing.assert_array_equal(_commands(first), compiled)   # and run after run
+    np.testing.assert_array_equal(_commands(policy), compiled)
+    assert torch._inductor.config.freezing   # process-wide, see compile_model
 
 
 def test_torch_compile_refuses_unknown_modes_and_other_devices(stem):

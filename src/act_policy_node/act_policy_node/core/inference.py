@@ -48,7 +48,7 @@ class ActPolicy(ServedPolicy):
         q = torch.as_tensor(self.norm.normalize_qpos(np.asarray(qpos, np.float64)), dtype=torch.float32)
         frames = np.stack([images[c] for c in self.camera_names])             # (C, H, W, 3)
         x = preprocess_images(frames, self.config.image_height_px, self.config.image_width_px)
-        chunk = self.model.predict_chunk(q[None].to(self.device), x[None].to(self.device))  # (1, K, A)
+        chunk = self.model_query(q[None].to(self.device), x[None].to(self.device))  # (1, K, A)
         self.queries += 1
         return self.norm.unnormalize_action(chunk[0].double().cpu().numpy())
 

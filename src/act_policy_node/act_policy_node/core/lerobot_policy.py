@@ -71,7 +71,7 @@ class LeRobotActPolicy(ServedPolicy):
             x = torch.from_numpy(np.ascontiguousarray(img)).to(self.device)
             x = x.permute(2, 0, 1).to(torch.float32) / 255.0
             frames.append(self._images[c].normalize(x))
-        chunk = self.model.predict_chunk(state[None], torch.stack(frames)[None])  # (1, K, A)
+        chunk = self.model_query(state[None], torch.stack(frames)[None])  # (1, K, A)
         self.queries += 1
         return chunk[0].float().cpu().numpy()
 

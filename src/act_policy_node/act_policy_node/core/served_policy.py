@@ -36,16 +36,31 @@ class ServedPolicy:
         self.camera_names = list(self.config.camera_names)
         self.queries = 0
         self.torch_compile = "eager"
+        self._compiled_query = None
+
+    def model_query(self, state, images):
+        """One forward pass: state (1, state_dim) and images (1, cameras, 3, H, W), both
+        normalized float32 tensors -> (1, chunk, action_dim) normalized actions; the model's
+        `predict_chunk`, or its compiled form after `compile_model`."""
+        if self._compiled_query is not None:
+            return self._compiled_query(state, images)
+        return self.model.predict_chunk(state, images)
 
     def compile_model(self, mode: str) -> None:
         """Run every later model query as `mode` says (execution.TORCH_COMPILE_MODES).
 
         "inductor_frozen": torch.compile the model's `predict_chunk` with inductor, freezing on
         (weights become constants, so oneDNN can use prepacked layouts), static shapes and the
-        C++ compiled in this process; then query it once with zeros of the query's shapes
-        (state (1, state_dim), images (1, cameras, 3, H, W)), so the compilation (seconds to a
-        minute) happens here and not at an episode's first step. CPU only. ValueError (one line)
-        for an unknown mode, another device, no C++ compiler, or a compilation that fails.
+        C++ compiled in this process; inputs are made contiguous first (the preprocessed
+        images come channels-last-strided, and a graph is specialised to one layout), then it
+        is queried once, eagerly and then compiled, with zeros of the query's shapes (state
+        (1, state_dim), images (1, cameras, 3, H, W)), so the compilation (seconds to a minute) happens here and not at an
+        episode's first step. Freezing is inductor's process-wide setting
+        (`torch._inductor.config.freezing`), left on: set only for the compilation (`options`),
+        the graph ran about as slowly as eager (cpu preset, one thread: 77 ms against 39 ms
+        with the setting on, eager 73-92 ms). CPU only.
+        ValueError (one line) for an unknown mode, another device, no C++ compiler, or a
+        compilation that fails.
         """
         check_torch_compile(mode)
         if mode == "eager":
@@ -55,19 +70,28 @@ class ServedPolicy:
         if not any(shutil.which(c) for c in ("g++", "c++", "clang++")):
             raise ValueError(f"torch_compile {mode} needs a C++ compiler (g++, c++ or clang++) on PATH")
         import torch
+        import torch._inductor.config as inductor_config
 
-        compiled = torch.compile(self.model.predict_chunk, dynamic=False,
-                                 options={"freezing": True, "compile_threads": 1})
+        inductor_config.freezing = True
+        graph = torch.compile(self.model.predict_chunk, dynamic=False, options={"compile_threads": 1})
+
+        def compiled(state, images):
+            return graph(state.contiguous(), images.contiguous())
         state = torch.zeros(1, self.config.state_dim)
         images = torch.zeros(1, len(self.camera_names), 3, self.config.image_height_px,
                              self.config.image_width_px)
         try:
             with torch.no_grad():    # as every query runs: freezing applies to inference only
+                # eager first: it fills what the model builds lazily (its position-table cache),
+                # so the graph is traced with it in place and guards on it being there
+                self.model.predict_chunk(state, images)
                 compiled(state, images)
         except Exception as exc:  # noqa: BLE001 - inductor raises many kinds; one line for the user
             first = (str(exc).strip().splitlines() or [""])[0][:200]
             raise ValueError(f"torch_compile {mode} failed: {type(exc).__name__}: {first}") from None
-        self.model.predict_chunk = compiled
+        # kept here, not set on the model: dynamo guards on the module, and an attribute added
+        # to it after the warm-up would make the first real query compile all over again
+        self._compiled_query = compiled
         self.torch_compile = mode
 
     @property
