@@ -82,7 +82,8 @@ def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
 
 def test_torch_compile_refuses_unknown_modes_and_other_devices(stem):
     policy = ActPolicy(stem)
-    with pytest.raises(ValueError, match=r"torch_compile must be one of \('eager', 'inductor_frozen'\), got 'max-autotune'"):
+    with pytest.raises(ValueError,
+                       match=r"torch_compile must be one of \('eager', 'inductor_frozen'\), got 'max-autotune'"):
         policy.compile_model("max-autotune")
     policy.device = "cuda"   # as a policy loaded on a GPU would be (none here)
     with pytest.raises(ValueError, match="torch_compile inductor_frozen is for device cpu, not cuda"):

@@ -51,14 +51,14 @@ class ServedPolicy:
 
         "inductor_frozen": torch.compile the model's `predict_chunk` with inductor, freezing on
         (weights become constants, so oneDNN can use prepacked layouts), static shapes and the
-        C++ compiled in this process; inputs are made contiguous first (the preprocessed
-        images come channels-last-strided, and a graph is specialised to one layout), then it
-        is queried once, eagerly and then compiled, with zeros of the query's shapes (state
-        (1, state_dim), images (1, cameras, 3, H, W)), so the compilation (seconds to a minute) happens here and not at an
-        episode's first step. Freezing is inductor's process-wide setting
-        (`torch._inductor.config.freezing`), left on: set only for the compilation (`options`),
-        the graph ran about as slowly as eager (cpu preset, one thread: 77 ms against 39 ms
-        with the setting on, eager 73-92 ms). CPU only.
+        C++ compiled in this process. Inputs are made contiguous first (the preprocessed images
+        come channels-last-strided, and a graph is specialised to one layout). It is queried
+        once, eagerly and then compiled, with zeros of the query's shapes (state
+        (1, state_dim), images (1, cameras, 3, H, W)), so the compilation (seconds to a
+        minute) happens here and not at an episode's first step. Freezing is inductor's
+        process-wide setting (`torch._inductor.config.freezing`), left on: set only for the
+        compilation (`options`), the graph ran about as slowly as eager (cpu preset, one
+        thread: 77 ms against 39 ms with the setting on, eager 73-92 ms). CPU only.
         ValueError (one line) for an unknown mode, another device, no C++ compiler, or a
         compilation that fails.
         """
