@@ -1,6 +1,7 @@
 """A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
 pose, checkpoint, execution mode, inference threads, torch_compile), for 10 poses of each task."""
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -17,6 +18,9 @@ from nodeproc import ROOT
 from tiny_policy import H, W, train_tiny
 
 STEPS = 15
+#: torch_compile compiles C++ (the node refuses without a compiler); the machines here have g++.
+NEEDS_CXX = pytest.mark.skipif(not any(shutil.which(c) for c in ("g++", "c++", "clang++")),
+                               reason="torch_compile needs a C++ compiler on PATH")
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +33,7 @@ def checkpoint(tmp_path_factory):
     # an arm's num_threads and torch_compile reach the policy node and are reproduced in process
     # and by the audit
     ("transfer_cube", "temporal_ensemble", 2, 3, "eager"),
-    ("transfer_cube", "temporal_ensemble", 1, 2, "inductor_frozen")])
+    pytest.param("transfer_cube", "temporal_ensemble", 1, 2, "inductor_frozen", marks=NEEDS_CXX)])
 def test_poses_through_ros_equal_in_process(tmp_path, checkpoint, task, execution, threads, poses, compiled):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     arm = {"name": "act", "policy": "act", "execution": execution, "checkpoints": {0: str(checkpoint)},

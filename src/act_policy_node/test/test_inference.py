@@ -1,4 +1,6 @@
 """ActPolicy holds an ExecutionConfig (the only form it takes) and shares ServedPolicy's reset / camera check."""
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -58,6 +60,8 @@ def test_reset_and_the_camera_check_are_shared(stem):
     assert len(policy.sha256) == 64
 
 
+@pytest.mark.skipif(not any(shutil.which(c) for c in ("g++", "c++", "clang++")),
+                    reason="torch_compile needs a C++ compiler on PATH (the machines here have g++)")
 def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
     """compile_model("inductor_frozen") compiles before the first query; its commands are
     within float32 rounding of eager ones and the same run after run (what lets the audit
