@@ -5,7 +5,7 @@ the time of a ROS step goes.
 
     source env.sh && python scripts/bench_eval.py [--checkpoint zoo/cpu_encoder_s0/best [more ...]] \
         [--episodes 2] [--steps 400] [--modes chunked temporal_ensemble] [--no-breakdown] \
-        [--executors events single] [--threads 1 2] [--torch-compile off inductor_frozen]
+        [--executors events single] [--threads 1 2] [--torch-compile eager inductor_frozen]
 
 Default checkpoint: zoo/cpu_encoder_s0/best when present, else an untrained model of the
 `cpu` preset (inference cost does not depend on the weights). `--lerobot-untrained` adds a
@@ -19,7 +19,7 @@ to MCAP.
 
 `--threads 1 2` repeats every run with the arm's `num_threads` at each count (the policy node
 and the in-process policy alike; the count is part of the numerics, so each ROS run is compared
-with the in-process loop at its own count). `--torch-compile off inductor_frozen` does the same
+with the in-process loop at its own count). `--torch-compile eager inductor_frozen` does the same
 for the arm's `torch_compile` (the node compiles at its start, the in-process policy before its
 loop; compile time is in neither episode time, it is printed as the run's wall time).
 

@@ -31,11 +31,10 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sim-config", default=str(ROOT / "config/sim_cpu.yaml"))
     args = parser.parse_args()
-    from act_eval_orchestrator.launch import claim_ros_domain
+    from act_eval_orchestrator.launch import claim_ros_domain_id
 
     if "ROS_DOMAIN_ID" not in os.environ:   # a domain of its own, held until exit
-        domain = claim_ros_domain()
-        os.environ["ROS_DOMAIN_ID"] = str(domain.domain)
+        os.environ["ROS_DOMAIN_ID"] = str(claim_ros_domain_id())
     import rclpy
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock

@@ -55,13 +55,12 @@ def main() -> int:
     parser.add_argument("--image-mode", default="every_k", choices=["all", "every_k", "none"])
     parser.add_argument("--every-k", type=int, default=20)
     args = parser.parse_args()
-    from act_eval_orchestrator.launch import claim_ros_domain
+    from act_eval_orchestrator.launch import claim_ros_domain_id
     from act_eval_orchestrator.recorder import EpisodeRecorder
     from act_sim_node.core.config import load_sim_config
 
     if "ROS_DOMAIN_ID" not in os.environ:   # a domain of its own, held until exit
-        domain = claim_ros_domain()
-        os.environ["ROS_DOMAIN_ID"] = str(domain.domain)
+        os.environ["ROS_DOMAIN_ID"] = str(claim_ros_domain_id())
     cfg = load_sim_config(args.sim_config)
     cameras = list(cfg.cameras)
     stream = episode_bytes(args.steps, cameras, cfg.image_height_px, cfg.image_width_px)

@@ -1,7 +1,6 @@
 """A rollout through the ROS 2 nodes is bit-identical to the same rollout in one process (same
 pose, checkpoint, execution mode, inference threads, torch_compile), for 10 poses of each task."""
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -13,14 +12,14 @@ from act_eval_orchestrator.core.inprocess import make_sim, rollout_in_process
 from act_eval_orchestrator.runner import RunRequest, run_main
 from act_policy_node.core.execution import ExecutionConfig
 from act_policy_node.core.inference import ActPolicy
+from act_policy_node.core.served_policy import has_cxx_compiler
 from act_sim_node.core.config import load_sim_config
 from nodeproc import ROOT
 from tiny_policy import H, W, train_tiny
 
 STEPS = 15
 #: torch_compile compiles C++ (the node refuses without a compiler); the machines here have g++.
-NEEDS_CXX = pytest.mark.skipif(not any(shutil.which(c) for c in ("g++", "c++", "clang++")),
-                               reason="torch_compile needs a C++ compiler on PATH")
+NEEDS_CXX = pytest.mark.skipif(not has_cxx_compiler(), reason="torch_compile needs a C++ compiler on PATH")
 
 
 @pytest.fixture(scope="module")

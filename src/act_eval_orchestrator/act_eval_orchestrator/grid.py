@@ -142,8 +142,7 @@ class NodeManager:
         FIRST_STEP_TIMEOUT_S, plus TORCH_COMPILE_ALLOWANCE_S when the policy compiles first."""
         if not self.fresh:
             return HANG_TIMEOUT_S
-        arm = self.arms.get(self.current[0]) if self.current else None
-        compiles = arm is not None and getattr(arm, "torch_compile", "eager") != "eager"
+        compiles = self.current is not None and self.arms[self.current[0]].torch_compile != "eager"
         return FIRST_STEP_TIMEOUT_S + (TORCH_COMPILE_ALLOWANCE_S if compiles else 0.0)
 
     @property

@@ -1,6 +1,4 @@
 """ActPolicy holds an ExecutionConfig (the only form it takes) and shares ServedPolicy's reset / camera check."""
-import shutil
-
 import numpy as np
 import pytest
 import torch
@@ -10,6 +8,7 @@ from act_policy_node.core.execution import ExecutionConfig
 from act_policy_node.core.inference import ActPolicy
 from act_policy_node.core.model import ACT
 from act_policy_node.core.normalization import NormStats
+from act_policy_node.core.served_policy import has_cxx_compiler
 
 
 @pytest.fixture
@@ -60,7 +59,7 @@ def test_reset_and_the_camera_check_are_shared(stem):
     assert len(policy.sha256) == 64
 
 
-@pytest.mark.skipif(not any(shutil.which(c) for c in ("g++", "c++", "clang++")),
+@pytest.mark.skipif(not has_cxx_compiler(),
                     reason="torch_compile needs a C++ compiler on PATH (the machines here have g++)")
 def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):
     """compile_model("inductor_frozen") compiles before the first query; its commands are

@@ -14,6 +14,15 @@ from typing import Mapping
 from .execution import ExecutionConfig, check_torch_compile, make_executor
 
 
+#: C++ compilers inductor can use for `torch_compile` (one must be on PATH).
+CXX_COMPILERS = ("g++", "c++", "clang++")
+
+
+def has_cxx_compiler() -> bool:
+    """Whether one of CXX_COMPILERS is on PATH."""
+    return any(shutil.which(c) for c in CXX_COMPILERS)
+
+
 class ServedPolicy:
     """Base of the checkpoint-serving policies (see the module docstring).
 
@@ -67,8 +76,8 @@ class ServedPolicy:
             return
         if self.device != "cpu":
             raise ValueError(f"torch_compile {mode} is for device cpu, not {self.device}")
-        if not any(shutil.which(c) for c in ("g++", "c++", "clang++")):
-            raise ValueError(f"torch_compile {mode} needs a C++ compiler (g++, c++ or clang++) on PATH")
+        if not has_cxx_compiler():
+            raise ValueError(f"torch_compile {mode} needs a C++ compiler ({', '.join(CXX_COMPILERS)}) on PATH")
         import torch
         import torch._inductor.config as inductor_config
 
@@ -111,4 +120,4 @@ class ServedPolicy:
             raise ValueError(f"observation lacks camera(s) {missing} the checkpoint needs")
 
 
-__all__ = ["ServedPolicy"]
+__all__ = ["CXX_COMPILERS", "ServedPolicy", "has_cxx_compiler"]
