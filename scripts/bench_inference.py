@@ -9,7 +9,8 @@ Options (each alone, on top of the baseline: torch.no_grad, fp32, 1 intra-op thr
 what the policy node runs): torch.inference_mode; channels_last (model and input); bf16
 autocast (oneDNN; native only on a CPU with AMX / avx512_bf16); 2 intra-op threads;
 torch.compile (--compile: its default mode; --compile default max-autotune: one row per mode;
---freeze: with inductor's freezing, which folds the weights into the graph as constants;
+--freeze: with inductor's freezing, which folds the weights into the graph as constants, on in
+the process; --freeze compile-only: freezing passed to torch.compile's options only;
 compiling takes 1-2 minutes a mode here). Rounds interleave the options so
 that load drifts hit them alike; the figure is the median over all queries. "repeatable" says
 whether every timed query of an option gave exactly its first query's chunk (an option the
@@ -36,7 +37,9 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--compile", nargs="*", default=None, metavar="MODE",
                         help="torch.compile modes to time (none given: default)")
-    parser.add_argument("--freeze", action="store_true", help="inductor freezing for --compile")
+    parser.add_argument("--freeze", nargs="?", const="process", choices=["process", "compile-only"], default=None,
+                        help="inductor freezing for --compile: on in the process (what torch_compile does), or "
+                             "passed to torch.compile's options only (compile-only: the run-time read it misses)")
     args = parser.parse_args()
     import yaml
 
@@ -77,16 +80,19 @@ def main() -> int:
         "2 intra-op threads": lambda: run(q, x, threads=2),
     }
     if args.compile is not None:
-        if args.freeze:
+        if args.freeze == "process":
             import torch._inductor.config as inductor_config
 
             inductor_config.freezing = True
+        options_ = {"freezing": True} if args.freeze == "compile-only" else None
         for mode in args.compile or ["default"]:
             compiled = copy.deepcopy(model)
-            compiled.predict_chunk = torch.compile(compiled.predict_chunk, mode=mode)
+            compiled.predict_chunk = (torch.compile(compiled.predict_chunk, options=options_) if options_
+                                      else torch.compile(compiled.predict_chunk, mode=mode))
             started = time.perf_counter()
             run(q, x, m=compiled)
-            label = f"torch.compile {mode}" + (" frozen" if args.freeze else "")
+            suffix = {None: "", "process": " frozen", "compile-only": " frozen (compile only)"}[args.freeze]
+            label = f"torch.compile {mode}{suffix}"
             print(f"{label}: first call (compiling) {time.perf_counter() - started:.1f} s", flush=True)
             options[label] = lambda m=compiled: run(q, x, m=m)
     reference = run(q, x)
