@@ -10,3 +10,4 @@ image_width_px: 640
 # config/sim_gym_aloha.yaml (docs/lerobot.md).
 render_shadows: false
 render_offscreen_samples: 0
+image_period_steps: 1        # render (and publish) images at the control steps divisible by this only

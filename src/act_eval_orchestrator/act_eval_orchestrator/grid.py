@@ -153,7 +153,7 @@ class NodeManager:
         """Make sure the sim runs and the policy process serves (arm, seed)."""
         if self.sim is None:
             self.sim = NodeProcess("act_sim_node", "sim", {
-                "config": str(resolve_path(self.cfg.sim_config)), "task": self.cfg.task,
+                "config": str(resolve_path(self.cfg.sim_config)), **self.cfg.sim_overrides(),
                 "episode_length_steps": self.steps, "initial_pose": self.first_pose,
                 "first_episode_id": self.first_episode_id},
                 self.logs / f"sim.{self.starts}.log", self.env, hold=self.hold)
@@ -164,8 +164,10 @@ class NodeManager:
                 self.policy.stop()
             arm = self.arms[arm_name]
             kind = policy_kind(arm.policy)
-            self.policy = NodeProcess("act_policy_node", kind.executable,
-                                      kind.node_params(arm, seed, self.cfg.task, self.steps),
+            params = kind.node_params(arm, seed, self.cfg.task, self.steps)
+            if kind.reads_images and self.cfg.image_period_steps != 1:
+                params["image_period_steps"] = self.cfg.image_period_steps
+            self.policy = NodeProcess("act_policy_node", kind.executable, params,
                                       self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", self.env,
                                       hold=self.hold)
             self.starts += 1
@@ -227,7 +229,7 @@ def episode_record(cfg, suite, cell: Episode, steps: int, data: dict, sim_cfg, e
 
 def sim_settings(cfg):
     """(SimConfig the experiment's sim node runs with, control steps per episode)."""
-    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task})
+    sim_cfg = load_sim_config(resolve_path(cfg.sim_config), cfg.sim_overrides())
     return sim_cfg, int(cfg.episode_length_steps or sim_cfg.episode_steps)
 
 
@@ -261,7 +263,8 @@ class CellRunner:
                                  hold=() if self.lock is None else (self.lock.fileno(),))
         try:
             self.recorder = EpisodeRecorder(sim_cfg.cameras, cfg.record_images, cfg.record_every_k,
-                                            context=self.context, max_step=steps)
+                                            context=self.context, max_step=steps,
+                                            image_period_steps=sim_cfg.image_period_steps)
             self.controller = Controller(self.recorder)
         except BaseException:
             self.close()

@@ -44,6 +44,8 @@ class EpisodeRecorder(Node):
         image_mode: "all", "every_k" (frames of steps divisible by `every_k`) or "none";
             a sha256 of every frame's pixel data is kept in all modes.
         max_step: largest step recorded (the episode length in steps); None = no limit.
+        image_period_steps: the sim publishes images at the steps divisible by this only
+            (SimConfig.image_period_steps), so only those are awaited on camera topics.
         read_bytes: read keys from the CDR bytes where act_sim_node.contract.cdr verifies them
             (the default); False deserializes every message (scripts/bench_recorder.py
             compares the two; what is recorded is the same).
@@ -51,8 +53,10 @@ class EpisodeRecorder(Node):
 
     def __init__(self, cameras: Sequence[str], image_mode: str = "all", every_k: int = 1,
                  name: str = "act_eval_recorder", context=None, max_step: Optional[int] = None,
-                 read_bytes: bool = True):
+                 read_bytes: bool = True, image_period_steps: int = 1):
         super().__init__(name, context=context)
+        self.image_period_steps = max(1, int(image_period_steps))
+        self._camera_topics = set()
         self.read_bytes = bool(read_bytes)
         self.image_mode, self.every_k = image_mode, max(1, int(every_k))
         self.max_step = stamps.MAX_STEP if max_step is None else int(max_step)
@@ -76,6 +80,7 @@ class EpisodeRecorder(Node):
         for cam in cameras:
             self._sub(f"camera/{cam}/image_raw", Image, "sensor_msgs/msg/Image", _IMAGE,
                       lambda pixels, e, k, c=cam: self._keep_image(c, pixels, e, k))
+            self._camera_topics.add(self.resolve_topic_name(f"camera/{cam}/image_raw"))
 
     def _sub(self, topic, pytype, typename, reader, keep_fn=None):
         """Subscribe raw. `reader` = (from_bytes, from_msg): each gives (key, value) with key the
@@ -147,11 +152,13 @@ class EpisodeRecorder(Node):
         return self.image_mode == "all" or (self.image_mode == "every_k" and step % self.every_k == 0)
 
     def missing(self, episode: int, steps: int) -> Dict[str, list]:
-        """topic -> steps not yet seen (observations 0..steps, commands 0..steps-1)."""
+        """topic -> steps not yet seen (observations 0..steps, images of the rendered ones,
+        commands 0..steps-1)."""
         out = {}
         for topic in self.subscriptions_by_topic:
             want = steps if topic.endswith("joint_command") else steps + 1
-            lacking = sorted(set(range(want)) - self.seen[episode][topic])
+            period = self.image_period_steps if topic in self._camera_topics else 1
+            lacking = sorted(set(range(0, want, period)) - self.seen[episode][topic])
             if lacking:
                 out[topic] = lacking
         return out

@@ -1,7 +1,8 @@
 """LockstepController: the ROS side every policy node shares (contract: docs/interfaces.md).
 
 It assembles each observation from its topics - `joint_states`, `reward`, every camera a
-policy needs and (if wanted) `sim_state`, all with the same (episode, step) - and once
+policy needs (at the steps the sim renders: `image_period_steps`) and (if wanted)
+`sim_state`, all with the same (episode, step) - and once
 complete, and not yet answered, calls `compute_command(episode, step, qpos, images, sim_state)`
 and publishes the command with the observation's stamp and frame_id. Step 0 of an episode (or
 a change of episode) triggers `reset_episode()` first. The final observation (`done`) is not
@@ -81,6 +82,9 @@ class LockstepController(Node):
         #: How many resyncs to an observation kept aside happened (each is logged).
         self.resyncs = 0
         self.want_sim_state = want_sim_state
+        #: Images are awaited at the steps divisible by this only (the sim's
+        #: SimConfig.image_period_steps; a subclass sets it from its parameter).
+        self.image_period_steps = 1
         #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
         self.timing = process_timing("policy")
         self._subscribe(JointState, "joint_states", self._on_joint_states)
@@ -211,7 +215,7 @@ class LockstepController(Node):
             slot[field[0]][field[1]] = value
         else:
             slot[field] = value
-        if not self._complete(slot):
+        if not self._complete(key, slot):
             return
         if key in self._pending:
             self._answer(key)
@@ -220,8 +224,10 @@ class LockstepController(Node):
         else:
             slot["completed_at"] = time.monotonic()
 
-    def _complete(self, slot: dict) -> bool:
-        return ("qpos" in slot and "done" in slot and all(c in slot["images"] for c in self.cameras)
+    def _complete(self, key: Key, slot: dict) -> bool:
+        images_due = key[1] % self.image_period_steps == 0
+        return ("qpos" in slot and "done" in slot
+                and (not images_due or all(c in slot["images"] for c in self.cameras))
                 and (not self.want_sim_state or "sim_state" in slot))
 
     # Resync --------------------------------------------------------------------------------
@@ -267,7 +273,7 @@ class LockstepController(Node):
             del self._outside[k]
         if not slot["done"]:
             self._compute_and_publish(key, slot, new_episode)
-        ready = [k for k, s in self._pending.items() if self._complete(s)]
+        ready = [k for k, s in self._pending.items() if self._complete(k, s)]
         if ready:   # a promoted key that was already complete: answer it now (smallest first)
             self._answer(min(ready))
 

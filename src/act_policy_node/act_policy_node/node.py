@@ -11,7 +11,9 @@ defaults (`ExecutionConfig().to_ros_params()`) and read back with `from_ros_para
 bit-identical to the in-process policy at the same count, and 1 and 2 threads differ in the
 last bits; an experiment arm's `num_threads`); torch_compile (eager | inductor_frozen: the model
 query compiled by torch.compile with freezing, CPU only, compiled before the node serves - up
-to a minute for the cpu preset on 2 cores; part of the numerics too, an arm's `torch_compile`).
+to a minute for the cpu preset on 2 cores; part of the numerics too, an arm's `torch_compile`);
+image_period_steps (the sim's: images arrive at the steps divisible by it only, so the node
+waits for them only there; refused unless it divides the policy's query period).
 A bad checkpoint or setting: one line, exit 2.
 """
 from __future__ import annotations
@@ -39,6 +41,7 @@ class ActPolicyNode(LockstepController):
         device = self.declare_parameter("device", "cpu").value
         threads = self.declare_parameter("num_threads", 1).value
         torch_compile = self.declare_parameter("torch_compile", "eager").value
+        image_period = self.declare_parameter("image_period_steps", 1).value
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")
@@ -49,6 +52,11 @@ class ActPolicyNode(LockstepController):
             raise ValueError(f"parameter {exc}") from None
         self.execution = execution
         self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
+        try:
+            self.policy.check_image_period(image_period)
+        except ValueError as exc:
+            raise ValueError(f"parameter {exc}") from None
+        self.image_period_steps = image_period
         self.policy.compile_model(torch_compile)    # before the first step arrives
         self.add_camera_subscriptions(self.policy.camera_names)
         self.create_command_publisher()
@@ -59,7 +67,8 @@ class ActPolicyNode(LockstepController):
             f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
             f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
-            f"cameras {self.policy.camera_names}; num_threads {torch.get_num_threads()}; "
+            f"cameras {self.policy.camera_names} (every {image_period} step(s)); "
+            f"num_threads {torch.get_num_threads()}; "
             f"torch_compile {self.policy.torch_compile}")
 
     def _timed(self, predict_chunk):

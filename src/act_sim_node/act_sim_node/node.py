@@ -96,7 +96,8 @@ class SimNode(Node):
             raise PoseError(message)
         self.get_logger().info(
             f"{self.config.task}: {self.config.episode_steps} steps/episode, cameras "
-            f"{self.config.cameras} at {self.config.image_height_px}x{self.config.image_width_px}; "
+            f"{self.config.cameras} at {self.config.image_height_px}x{self.config.image_width_px}"
+            f"{'' if self.config.image_period_steps == 1 else f' every {self.config.image_period_steps} steps'}; "
             f"waiting for commands on {self.resolve_topic_name('joint_command')}")
 
     def _timed(self, render):

@@ -87,7 +87,7 @@ class Auditor:
 
         try:
             return load_sim_config(resolve_path(self.cfg.sim_config, self.root),
-                                   {"task": self.cfg.task}).to_dict(), None
+                                   self.cfg.sim_overrides()).to_dict(), None
         except (ValueError, OSError) as exc:   # ConfigError is a ValueError
             return None, f"sim config not checkable: {' '.join(str(exc).split())}"
 

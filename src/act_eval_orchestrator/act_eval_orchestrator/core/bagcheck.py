@@ -230,13 +230,18 @@ def check_structure(rec, episode: Dict[str, Any], metadata: Dict[str, Any]) -> L
         out += _steps_problem(topic, rec["steps"].get(topic, []),
                               want_obs[:-1] if topic == COMMAND_TOPIC else want_obs)
     mode, every_k = episode["record_images"], max(1, int(episode["record_every_k"] or 1))
-    want_img = {"all": want_obs, "every_k": [k for k in want_obs if k % every_k == 0]}.get(mode, [])
+    # the sim renders the steps divisible by its image_period_steps only (SimConfig)
+    period = episode["sim_config"].get("image_period_steps", 1)
+    period = period if isinstance(period, int) and not isinstance(period, bool) and period >= 1 else 1
+    rendered = [k for k in want_obs if k % period == 0]
+    want_img = {"all": rendered, "every_k": [k for k in rendered if k % every_k == 0]}.get(mode, [])
     for cam in cams:
         out += _steps_problem(f"/camera/{cam}/image_raw", rec["steps"].get(f"/camera/{cam}/image_raw", []), want_img)
         hashes = (episode["frame_sha256"] or {}).get(cam) or []
-        if len(hashes) != steps + 1 or any(h is None for h in hashes):
-            out.append(("incomplete", f"episode.json frame_sha256[{cam}] lacks frames "
-                                      f"({sum(h is not None for h in hashes)} of {steps + 1})"))
+        if len(hashes) != steps + 1 or any((h is None) != (k % period != 0) for k, h in enumerate(hashes)):
+            out.append(("incomplete", f"episode.json frame_sha256[{cam}] does not hold one hash per rendered "
+                                      f"frame ({sum(h is not None for h in hashes)} hashes, {len(rendered)} "
+                                      f"frames rendered of {steps + 1} steps)"))
     if len(rec["episodes"]) > 1:
         out.append(("duplicate", f"two or more episodes inside one bag (ids {sorted(rec['episodes'])})"))
     elif rec["episodes"] and rec["episodes"] != {episode["sim_episode_id"]}:

@@ -37,6 +37,7 @@ import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
 from act_policy_node.core.execution import ExecutionConfig, check_num_threads, check_torch_compile
+from act_sim_node.core.config import MAX_IMAGE_PERIOD_STEPS
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
@@ -50,7 +51,7 @@ POLICIES = policy_names()
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 #: Top-level fields that `key=value` overrides may set (arms and compare are structured).
 OVERRIDABLE = ("name", "task", "pose_suite", "pose_indices", "episode_length_steps",
-               "sim_config", "record_images", "record_every_k")
+               "sim_config", "record_images", "record_every_k", "image_period_steps")
 
 
 class ExperimentError(ConfigError):
@@ -220,6 +221,15 @@ class ExperimentConfig:
         record_images: "all", "every_k" (frames 0, k, 2k, ...) or "none"; a content hash of
             every frame is recorded in all modes.
         record_every_k: k for record_images=every_k, env steps.
+        image_period_steps: the sim renders and publishes images at the control steps divisible
+            by this only (it sets the sim config's `image_period_steps`): 1 (the default) =
+            every step. Rendering is most of a chunked step's time, and a chunked policy reads
+            images only when it queries, so e.g. 20 for chunked arms (queries every 100 steps)
+            and record_every_k 20 gives the same commands, rewards and recorded frames several
+            times faster. It must divide record_every_k (1 with record_images=all) and every
+            arm's query period: temporal_ensemble arms need 1; chunked arms query every
+            n_action_steps (checked here when set, else by the policy node against the
+            checkpoint's chunk size). Left out of `to_dict` when 1.
         arms: the arms, at least one.
         compare: [arm_a, arm_b], the difference reported is a minus b paired by seed; may be
             left out with a single arm.
@@ -234,6 +244,7 @@ class ExperimentConfig:
     sim_config: str = "config/sim_cpu.yaml"
     record_images: str = "every_k"
     record_every_k: int = 20
+    image_period_steps: int = 1
     compare: Optional[List[str]] = None
 
     def __post_init__(self):
@@ -262,6 +273,36 @@ class ExperimentConfig:
         if self.record_every_k < 1:
             raise ExperimentError("record_every_k must be a positive integer")
         self._check_arms()
+        self._check_image_period()
+
+    def _check_image_period(self):
+        period = self.image_period_steps
+        if not 1 <= period <= MAX_IMAGE_PERIOD_STEPS:
+            raise ExperimentError(f"image_period_steps must be an integer in [1, {MAX_IMAGE_PERIOD_STEPS}], "
+                                  f"got {period}")
+        if period == 1:
+            return
+        if self.record_images == "all":
+            raise ExperimentError(f"image_period_steps={period}: record_images=all keeps every frame, "
+                                  f"so every step must be rendered (1)")
+        if self.record_images == "every_k" and self.record_every_k % period:
+            raise ExperimentError(f"image_period_steps={period} must divide record_every_k="
+                                  f"{self.record_every_k}: the bag keeps the frames of those steps")
+        for arm in self.arms:
+            if not policy_kind(arm.policy).reads_images:
+                continue
+            execution = arm.execution_config
+            if execution.mode != "chunked":
+                raise ExperimentError(f"arm {arm.name}: {execution.mode} queries every step, so it "
+                                      f"needs image_period_steps 1 (got {period})")
+            if execution.n_action_steps is not None and execution.n_action_steps % period:
+                raise ExperimentError(f"arm {arm.name}: queries every n_action_steps="
+                                      f"{execution.n_action_steps} steps, which image_period_steps="
+                                      f"{period} does not divide")
+
+    def sim_overrides(self) -> Dict[str, Any]:
+        """What the experiment sets on its sim config file's SimConfig (runner and audit alike)."""
+        return {"task": self.task, "image_period_steps": self.image_period_steps}
 
     def _check_arms(self):
         if not self.arms:
@@ -297,6 +338,8 @@ class ExperimentConfig:
         """The resolved config (defaults filled in) as plain data (arms under their YAML keys)."""
         out = {f.name: copy.deepcopy(getattr(self, f.name)) for f in dataclasses.fields(self)}
         out["arms"] = [arm.to_dict() for arm in self.arms]
+        if self.image_period_steps == 1:   # the default stays out: earlier experiments keep their hash
+            del out["image_period_steps"]
         return out
 
     @classmethod

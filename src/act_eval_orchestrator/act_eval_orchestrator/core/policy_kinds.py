@@ -43,6 +43,8 @@ class PolicyKind:
         make_repolicy: (arm, seed, task, steps, root) -> RePolicy (see the module docstring).
         recorded_executions: every string `execution_record` can give (episode records are
             checked against the union over the kinds).
+        reads_images: its policy reads camera images, so its node takes the experiment's
+            `image_period_steps` (and refuses one its queries do not fit).
     """
 
     name: str
@@ -52,6 +54,7 @@ class PolicyKind:
     execution_record: Callable[[Any], str]
     make_repolicy: Callable[..., Any]
     recorded_executions: Tuple[str, ...]
+    reads_images: bool = False
 
     def checkpoint(self, arm, seed: int) -> Optional[str]:
         """The checkpoint path (as written in the config) of (arm, seed); None if none needed."""
@@ -85,7 +88,10 @@ class ActRePolicy:
         self.policy.reset()
 
     def act(self, step: int, qpos: np.ndarray, images: Dict[str, np.ndarray]) -> np.ndarray:
-        return np.asarray(self.policy.act(qpos, {c: images[c] for c in self.cameras}), np.float64)
+        """`images` may lack cameras at steps the sim does not render (image_period_steps):
+        the policy needs them only when it queries (ValueError otherwise)."""
+        return np.asarray(self.policy.act(qpos, {c: images[c] for c in self.cameras if c in images}),
+                          np.float64)
 
 
 def _act_repolicy(arm, seed: int, task: str, steps: int, root=None) -> ActRePolicy:
@@ -126,7 +132,7 @@ def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> Scri
 #: Every policy kind by name.
 POLICY_KINDS: Dict[str, PolicyKind] = {
     "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution_config.mode, _act_repolicy,
-                      recorded_executions=EXECUTION_MODES),
+                      recorded_executions=EXECUTION_MODES, reads_images=True),
     "scripted": PolicyKind("scripted", "scripted_policy", False, _scripted_params,
                            lambda arm: "scripted", _scripted_repolicy, recorded_executions=("scripted",)),
 }

@@ -96,7 +96,7 @@ def _experiment_sim_config(cfg) -> Optional[Dict[str, Any]]:
 
     from .experiment import resolve_path
     try:
-        return load_sim_config(resolve_path(cfg.sim_config), {"task": cfg.task}).to_dict()
+        return load_sim_config(resolve_path(cfg.sim_config), cfg.sim_overrides()).to_dict()
     except (ValueError, OSError):
         return None
 

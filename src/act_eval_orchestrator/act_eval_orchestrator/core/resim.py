@@ -57,7 +57,11 @@ def replay_episode(sim, rec: Dict[str, Any], episode: Dict[str, Any],
             continue
         if k == 0:
             repolicy.reset(state)
-        command = np.asarray(repolicy.act(k, obs.qpos, obs.images), np.float64)
+        try:
+            command = np.asarray(repolicy.act(k, obs.qpos, obs.images), np.float64)
+        except ValueError as exc:   # e.g. a query at a step the sim config does not render
+            policy_problem = f"step {k}: the policy cannot answer: {' '.join(str(exc).split())[:200]}"
+            continue
         recorded = rec["commands"][k]
         if command.shape != recorded.shape:
             policy_problem = f"step {k}: the policy's command has shape {command.shape}, recorded {recorded.shape}"

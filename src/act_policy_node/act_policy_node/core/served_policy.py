@@ -113,6 +113,24 @@ class ServedPolicy:
         self.executor.reset()
         self.queries = 0
 
+    @property
+    def query_period_steps(self) -> int:
+        """Control steps between model queries: n_action_steps chunked, 1 ensembled (the
+        queries fall on steps 0, p, 2p, ... of an episode)."""
+        return int(getattr(self.executor, "n_action_steps", 1))
+
+    def check_image_period(self, image_period_steps: int) -> None:
+        """Raise ValueError (one line) unless observations with images every
+        `image_period_steps` steps (the sim's SimConfig.image_period_steps) hold images at
+        every step this policy queries."""
+        period = image_period_steps
+        if type(period) is not int or period < 1:
+            raise ValueError(f"image_period_steps must be an integer >= 1, got {period!r}")
+        if self.query_period_steps % period:
+            raise ValueError(f"image_period_steps={period}: this policy queries every "
+                             f"{self.query_period_steps} step(s) ({self.execution}), and would meet "
+                             f"steps without images; use a divisor of {self.query_period_steps}")
+
     def check_cameras(self, images: Mapping[str, object]) -> None:
         """Raise ValueError when `images` lacks a camera the checkpoint needs."""
         missing = [c for c in self.camera_names if c not in images]

@@ -174,6 +174,9 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
         raise ValueError(f"--planted-choice exists only for {', '.join(planted_choice_tasks())}")
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    if config.image_period_steps != 1:
+        raise ValueError(f"image_period_steps={config.image_period_steps}: demonstrations keep every "
+                         f"frame, so their sim config must render every step (1)")
     max_attempts = max_attempts or 2 * episodes + 10
     for stale in remove_stale_partials(out_dir):
         _LOG.warning("removed %s: partial folder of a run that was killed", stale)

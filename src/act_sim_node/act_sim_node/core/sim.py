@@ -34,7 +34,8 @@ class Observation:
         step: control step index k; sim time is k * CONTROL_PERIOD_S.
         qpos: (14,) float64 joint positions, rad; grippers normalized (0 closed, 1 open).
         qvel: (14,) float64 joint velocities, rad/s; grippers normalized per second.
-        images: {camera: (H, W, 3) uint8 RGB}.
+        images: {camera: (H, W, 3) uint8 RGB}; {} at a step the config does not render
+            (SimConfig.image_period_steps).
         reward: reward stage 0-4 of the current state (the task's reward_fn).
         max_reward: maximum reward over steps 1..k (0 at reset: the reset state never counts).
     """
@@ -124,9 +125,13 @@ class _AlohaScene:
     def render(self) -> Dict[str, np.ndarray]:
         return self._renderer.render(self.data) if self._renderer is not None else {}
 
+    def step_images(self) -> Dict[str, np.ndarray]:
+        """The current step's images: rendered at the steps `config.renders_at`, {} otherwise."""
+        return self.render() if self.config.renders_at(self.step_index) else {}
+
     def observe(self) -> Observation:
         return Observation(step=self.step_index, qpos=self.joint_positions(),
-                           qvel=self.joint_velocities(), images=self.render(),
+                           qvel=self.joint_velocities(), images=self.step_images(),
                            reward=self.reward() if self.step_index > 0 else 0,
                            max_reward=self.max_reward)
 
@@ -155,7 +160,7 @@ class _AlohaScene:
         reward = self.reward()
         self.max_reward = max(self.max_reward, reward)
         return Observation(step=self.step_index, qpos=self.joint_positions(),
-                           qvel=self.joint_velocities(), images=self.render(),
+                           qvel=self.joint_velocities(), images=self.step_images(),
                            reward=reward, max_reward=self.max_reward)
 
     @property
