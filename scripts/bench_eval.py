@@ -33,6 +33,7 @@ the recorder's callbacks, and the fixed costs per episode (connect, parameter se
 draining the recording, bag write, steps the sim's unused episode 0 ran).
 """
 import argparse
+import dataclasses
 import json
 import os
 import pathlib
@@ -227,6 +228,9 @@ def main() -> int:
                         help="the arm's num_threads (policy node and in-process); several: one run each")
     parser.add_argument("--torch-compile", nargs="+", default=["eager"], choices=["eager", "inductor_frozen"],
                         help="the arm's torch_compile (policy node and in-process); several: one run each")
+    parser.add_argument("--image-period", nargs="+", type=int, default=[1],
+                        help="the experiment's image_period_steps (the sim renders every N-th step only; "
+                             "chunked only: temporal_ensemble runs with 1)")
     parser.add_argument("--no-breakdown", action="store_true", help="no per-step timing (ratios only)")
     parser.add_argument("--json", default=None, help="also write all figures to this JSON file")
     args = parser.parse_args()
@@ -252,7 +256,8 @@ def main() -> int:
     poses = yaml.safe_load(suite.read_text())["poses"][: args.episodes]
     torch.set_num_threads(1)  # the policy node's default, for a like-for-like comparison
     sim_cfg = load_sim_config(args.sim_config)
-    sim = make_sim("transfer_cube", sim_cfg, args.steps)
+    sims = {p: make_sim("transfer_cube", dataclasses.replace(sim_cfg, image_period_steps=p), args.steps)
+            for p in sorted(set(args.image_period) | {1})}
     print(f"checkpoint(s) {', '.join(map(str, checkpoints))}: {args.episodes} episode(s) of {args.steps} "
           f"steps, Transfer Cube, "
           f"sim config {pathlib.Path(args.sim_config).name}; load average {os.getloadavg()[0]:.2f} "
@@ -262,19 +267,24 @@ def main() -> int:
     for index, checkpoint in enumerate(checkpoints):
         kind = f"{index}:{checkpoint_format(checkpoint)}"   # in the labels when there are several
         for mode in args.modes:
-            for threads, compiled in [(t, c) for t in args.threads for c in args.torch_compile]:
+            periods = args.image_period if mode == "chunked" else [1]
+            for threads, compiled, period in [(t, c, p) for t in args.threads for c in args.torch_compile
+                                              for p in dict.fromkeys(periods)]:
                 torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
                 policy = load_policy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
                 policy.compile_model(compiled)
-                local, local_rows = in_process_breakdown(sim, policy, poses, args.steps, rollout_in_process)
+                local, local_rows = in_process_breakdown(sims[period], policy, poses, args.steps,
+                                                         rollout_in_process)
                 for executor in args.executors:
                     if executor:
                         os.environ[EXECUTOR_ENV] = executor
                     label = (f"{kind}/" if len(checkpoints) > 1 else "") + f"{mode}/{executor_name()}" + \
                         (f"/{threads} threads" if args.threads != [1] else "") + \
-                        (f"/{compiled}" if args.torch_compile != ["eager"] else "")
+                        (f"/{compiled}" if args.torch_compile != ["eager"] else "") + \
+                        (f"/images every {period}" if args.image_period != [1] else "")
                     results[label] = ros_run(args, mode, executor_name(), checkpoint, suite, tmp, local,
-                                             local_rows, run_main, RunRequest, n_steps, threads, index, compiled)
+                                             local_rows, run_main, RunRequest, n_steps, threads, index, compiled,
+                                             period)
     torch.set_num_threads(1)
     print(f"\n{'[checkpoint/]execution/executor[/options]':44s} {'in-process s/ep':>16s} {'ROS s/ep':>10s} "
           f"{'ROS/in-process':>15s} {'ROS episodes/min':>17s} {'run wall s':>11s}")
@@ -289,16 +299,17 @@ def main() -> int:
 
 
 def ros_run(args, mode, executor, checkpoint, suite, tmp, local, local_rows, run_main, RunRequest, n_steps,
-            threads=1, index=0, compiled="eager"):
+            threads=1, index=0, compiled="eager", period=1):
     """One `act-eval run` of the benchmark's episodes; its figures beside the in-process ones."""
     from act_sim_node.contract.timing import TIMING_DIR_ENV, forget_process_timing, process_timing
 
-    name = f"bench_c{index}_{mode}_{executor}_t{threads}_{compiled}"
+    name = f"bench_c{index}_{mode}_{executor}_t{threads}_{compiled}_p{period}"
     exp = {"name": name, "task": "transfer_cube", "pose_suite": str(suite),
            "pose_indices": list(range(args.episodes)), "episode_length_steps": args.steps,
            "sim_config": args.sim_config, "record_images": "every_k", "record_every_k": 20,
            "arms": [{"name": mode, "policy": "act", "execution": mode, "num_threads": threads,
-                     "torch_compile": compiled, "checkpoints": {0: str(checkpoint)}}]}
+                     "torch_compile": compiled, "checkpoints": {0: str(checkpoint)}}],
+           "image_period_steps": period}
     exp_path = tmp / f"{name}.yaml"
     exp_path.write_text(json.dumps(exp))
     timing_dir = tmp / f"timing_{name}"

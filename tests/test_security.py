@@ -74,6 +74,25 @@ def test_a_bad_torch_compile_stops_the_policy_node_with_one_line(tmp_path, value
     assert len(lines) == 1 and re.search(cause, lines[0]), node.stderr
 
 
+@pytest.mark.parametrize("execution, value, cause", [
+    # the tiny checkpoint's chunk is 5 steps: a chunked node queries at steps 0, 5, 10, ...
+    ("chunked", "3", r"^policy: error: parameter image_period_steps=3: this policy queries every 5 step\(s\) "
+                     r"\(chunked\), and would meet steps without images; use a divisor of 5$"),
+    ("temporal_ensemble", "5", r"^policy: error: parameter image_period_steps=5: this policy queries every 1 step"),
+    ("chunked", "0", r"^policy: error: parameter image_period_steps must be an integer >= 1, got 0$"),
+])
+def test_an_image_period_the_policy_cannot_serve_stops_the_node_with_one_line(tmp_path, execution, value, cause):
+    """`-p image_period_steps:=3` on a policy that would query at a step without images: exit
+    2 and one line, before the node subscribes or advertises anything."""
+    stem = train_tiny(tmp_path)
+    node = subprocess.run(["ros2", "run", "act_policy_node", "policy", "--ros-args", "-p", f"checkpoint:={stem}",
+                           "-p", f"execution:={execution}", "-p", f"image_period_steps:={value}"],
+                          capture_output=True, text=True, timeout=120)
+    lines = node.stderr.strip().splitlines()
+    assert node.returncode == 2, node.stdout + node.stderr
+    assert len(lines) == 1 and re.search(cause, lines[0]), node.stderr
+
+
 def test_yaml_tags_in_an_experiment_are_refused(tmp_path):
     marker = tmp_path / "pwned"
     path = tmp_path / "exp.yaml"

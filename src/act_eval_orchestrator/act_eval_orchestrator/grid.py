@@ -63,12 +63,15 @@ class Selection:
     seeds: Optional[Tuple[int, ...]] = None
     shard: Optional[Shard] = None
     poses: Optional[Tuple[int, ...]] = None
+    #: Only these cells (a local worker's block: workers.py), None = no such limit.
+    only: Optional[Tuple[Episode, ...]] = None
 
     def cells(self, cfg, suite) -> List[Episode]:
         """The selected cells, in grid order (see core/experiment.py `episode_grid`)."""
+        only = None if self.only is None else set(self.only)
         grid = [e for e in episode_grid(cfg, suite)
                 if (self.arms is None or e.arm in self.arms) and (self.seeds is None or e.seed in self.seeds)
-                and (self.poses is None or e.pose_index in self.poses)]
+                and (self.poses is None or e.pose_index in self.poses) and (only is None or e in only)]
         if self.shard is not None:
             grid = [e for j, e in enumerate(grid) if j % self.shard.count == self.shard.index]
         return grid

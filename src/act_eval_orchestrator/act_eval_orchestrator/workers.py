@@ -1,11 +1,15 @@
-"""`act-eval run --workers N`: N local worker processes over disjoint shards of one grid.
+"""`act-eval run --workers N`: N local worker processes over disjoint blocks of one grid.
 
 Each worker is a fresh Python process (multiprocessing, spawn: no forked rclpy or DDS state)
-that gets the loaded experiment, its pose suite and its `Selection` (with shard i/N) as
-objects, claims a ROS domain of its own and starts its own sim and policy nodes
-(grid.run_experiment). Episodes are deterministic and the cells disjoint, so the bags equal
-those of one worker. A worker gets SIGTERM when the parent dies (then stops its nodes like
-on Ctrl-C); its output goes to bags/<experiment>/logs/worker<i>.log.
+that gets the loaded experiment, its pose suite and its `Selection` (limited to its block of
+cells) as objects, claims a ROS domain of its own and starts its own sim and policy nodes
+(grid.run_experiment). The blocks are contiguous runs of the unfinished cells in grid order
+(seed, arm, pose), as equal in size as they can be: a worker then serves few (arm, seed)
+checkpoints one after the other, and each change of checkpoint starts a policy node (10-15 s
+here), which a round-robin split of the cells made every worker pay for every checkpoint.
+Episodes are deterministic and the cells disjoint, so the bags equal those of one worker. A
+worker gets SIGTERM when the parent dies (then stops its nodes like on Ctrl-C); its output goes
+to bags/<experiment>/logs/worker<i>.log.
 """
 from __future__ import annotations
 
@@ -19,7 +23,7 @@ import time
 
 from .core.experiment_record import write_experiment_record
 from .episode import EpisodeFailed
-from .grid import Selection, Shard, remove_stale_staging, run_experiment, unfinished
+from .grid import Selection, remove_stale_staging, run_experiment, unfinished
 from .launch import die_with_parent
 
 
@@ -27,7 +31,20 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _worker_main(cfg, suite, bags_root: str, selection: Selection, log_path: str, parent_pid: int) -> None:
+def contiguous_blocks(cells: list, count: int) -> list:
+    """`cells` cut into `count` contiguous blocks, in order, whose sizes differ by at most one
+    (the first ones are the larger; a block is empty when there are fewer cells than blocks)."""
+    size, extra = divmod(len(cells), count)
+    blocks, start = [], 0
+    for i in range(count):
+        end = start + size + (1 if i < extra else 0)
+        blocks.append(cells[start:end])
+        start = end
+    return blocks
+
+
+def _worker_main(cfg, suite, bags_root: str, selection: Selection, log_path: str, parent_pid: int,
+                 label: str = "") -> None:
     """Body of one worker process: run its shard, exit 0 (done), 2 (error, one line in the
     log) or 130 (interrupted)."""
     die_with_parent(parent_pid)
@@ -37,7 +54,7 @@ def _worker_main(cfg, suite, bags_root: str, selection: Selection, log_path: str
         os.dup2(log, fd)   # also what native code (rclpy, DDS) prints
     try:
         summary = run_experiment(cfg, suite, bags_root, selection, progress=False, clean_staging=False)
-        print(f"{cfg.name} shard {selection.shard.index}/{selection.shard.count}: recorded "
+        print(f"{cfg.name} {label}: recorded "
               f"{summary['recorded']}, skipped {summary['skipped']} of {summary['grid']}", flush=True)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr, flush=True)
@@ -48,7 +65,8 @@ def _worker_main(cfg, suite, bags_root: str, selection: Selection, log_path: str
 
 
 def run_workers(cfg, suite, bags_root, selection: Selection, workers: int, progress: bool = True) -> dict:
-    """Run the selected cells in `workers` processes (worker i takes shard i/workers); returns
+    """Run the selected cells in `workers` processes (worker i takes block i of the unfinished
+    cells: `contiguous_blocks`); returns
     {"grid", "skipped", "recorded", "bags"}. Raises EpisodeFailed naming the first failed worker."""
     from tqdm import tqdm
 
@@ -65,31 +83,34 @@ def run_workers(cfg, suite, bags_root, selection: Selection, workers: int, progr
         return len(grid) - len(unfinished(grid, bags_root, cfg))
 
     finished_before = done()
+    blocks = contiguous_blocks(unfinished(grid, bags_root, cfg), workers)
     spawn = multiprocessing.get_context("spawn")
     children = []
     try:
-        for i in range(workers):
-            shard = dataclasses.replace(selection, shard=Shard(i, workers))
+        for i, block in enumerate(blocks):
+            if not block:
+                continue
+            mine = dataclasses.replace(selection, only=tuple(block))
             proc = spawn.Process(target=_worker_main, name=f"act-eval-worker{i}",
-                                 args=(cfg, suite, str(bags_root), shard, str(logs / f"worker{i}.log"),
-                                       os.getpid()))
+                                 args=(cfg, suite, str(bags_root), mine, str(logs / f"worker{i}.log"),
+                                       os.getpid(), f"worker {i}/{workers} ({len(block)} cells)"))
             proc.start()
-            children.append(proc)
+            children.append((i, proc))
         with tqdm(total=len(grid), initial=finished_before, desc=f"{cfg.name} x{workers}", unit="ep",
                   disable=not progress) as bar:
-            while any(p.is_alive() for p in children):
+            while any(p.is_alive() for _, p in children):
                 time.sleep(0.5)
                 bar.update(done() - bar.n)
-        failed = [i for i, p in enumerate(children) if p.exitcode != 0]
+        failed = [(i, p) for i, p in children if p.exitcode != 0]
         if failed:
-            tail = (logs / f"worker{failed[0]}.log").read_text(errors="replace").strip().splitlines()[-1:]
-            raise EpisodeFailed(f"worker {failed[0]} failed (exit {children[failed[0]].exitcode}): "
-                                f"{' '.join(tail)}")
+            index, proc = failed[0]
+            tail = (logs / f"worker{index}.log").read_text(errors="replace").strip().splitlines()[-1:]
+            raise EpisodeFailed(f"worker {index} failed (exit {proc.exitcode}): {' '.join(tail)}")
     finally:
-        for proc in children:
+        for _, proc in children:
             if proc.is_alive():
                 os.kill(proc.pid, signal.SIGINT)
-        for proc in children:
+        for _, proc in children:
             proc.join(timeout=30)
             if proc.is_alive():
                 proc.kill()

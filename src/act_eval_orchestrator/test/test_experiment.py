@@ -214,3 +214,42 @@ def test_torch_compile_is_checked_recorded_only_off_its_default_and_part_of_the_
     scripted = {"name": "s", "task": "insertion", "pose_suite": "config/poses/ins.yaml",
                 "arms": [{"name": "scripted", "policy": "scripted", "torch_compile": "inductor_frozen"}]}
     assert "torch_compile is for policies with a checkpoint, not scripted" in _error(root, scripted)
+
+
+def test_image_period_steps_is_checked_against_recording_and_every_arm_and_reaches_the_sim_config(root):
+    values = experiment_values(root, "config/poses/cube.yaml")
+    for arm in values["arms"]:
+        arm["execution"] = "chunked"
+    default = load_experiment(_write(root, values), root=root)
+    assert default.image_period_steps == 1 and "image_period_steps" not in default.to_dict()  # hashes hold
+    assert default.sim_overrides() == {"task": "transfer_cube", "image_period_steps": 1}
+    sparse = load_experiment(_write(root, dict(values, image_period_steps=20), "sparse.yaml"), root=root)
+    assert sparse.to_dict()["image_period_steps"] == 20 and experiment_hash(sparse) != experiment_hash(default)
+    assert sparse.sim_overrides()["image_period_steps"] == 20
+    # the CLI's --set reaches it too
+    assert load_experiment(_write(root, values, "set.yaml"), {"image_period_steps": 10},
+                           root=root).image_period_steps == 10
+    for edit, needle in [
+            ({"image_period_steps": 0}, "image_period_steps must be an integer in [1, 100000]"),
+            ({"image_period_steps": True}, "image_period_steps"),
+            ({"image_period_steps": 20, "record_images": "all"}, "record_images=all keeps every frame"),
+            ({"image_period_steps": 8}, "must divide record_every_k=20"),
+            ({"image_period_steps": 20, "record_images": "none", "arms": [
+                dict(values["arms"][0], execution="temporal_ensemble")]}, "temporal_ensemble queries every step"),
+            ({"image_period_steps": 20, "arms": [dict(values["arms"][0], n_action_steps=50)]},
+             "n_action_steps=50 steps, which image_period_steps=20 does not divide")]:
+        assert needle in _error(root, dict(values, compare=None, **edit) if "arms" in edit else dict(values, **edit))
+    # a policy that reads no images takes any period
+    scripted = {"name": "s", "task": "insertion", "pose_suite": "config/poses/ins.yaml", "image_period_steps": 7,
+                "record_images": "none", "arms": [{"name": "scripted", "policy": "scripted"}]}
+    assert load_experiment(_write(root, scripted), root=root).image_period_steps == 7
+
+
+def test_local_workers_take_contiguous_blocks_of_equal_size():
+    from act_eval_orchestrator.workers import contiguous_blocks
+
+    cells = list(range(11))
+    blocks = contiguous_blocks(cells, 3)
+    assert blocks == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10]] and sum(blocks, []) == cells
+    assert contiguous_blocks(list(range(120)), 2) == [list(range(60)), list(range(60, 120))]
+    assert contiguous_blocks([5], 2) == [[5], []] and contiguous_blocks([], 2) == [[], []]

@@ -215,6 +215,7 @@ class LockstepController(Node):
             slot[field[0]][field[1]] = value
         else:
             slot[field] = value
+        slot["filled_at"] = time.monotonic()
         if not self._complete(key, slot):
             return
         if key in self._pending:
@@ -231,10 +232,26 @@ class LockstepController(Node):
                 and (not self.want_sim_state or "sim_state" in slot))
 
     # Resync --------------------------------------------------------------------------------
+    def _report_missing_images(self, now: float) -> None:
+        """Log (once per step, counted as `images not published`) a pending observation that
+        has everything but its images for RESYNC_AFTER_S: the sim renders less often than this
+        node's `image_period_steps` says (docs/interfaces.md), and the step would wait forever."""
+        for (episode, step), slot in self._pending.items():
+            if ("qpos" in slot and "done" in slot and not slot["done"] and "images_reported" not in slot
+                    and now - slot["filled_at"] >= RESYNC_AFTER_S and not self._complete((episode, step), slot)
+                    and (not self.want_sim_state or "sim_state" in slot)):
+                slot["images_reported"] = True
+                lacking = [c for c in self.cameras if c not in slot["images"]]
+                self.drops.drop("images not published", f"episode {episode} step {step} has joint_states "
+                                f"but no {', '.join(lacking)} image after {RESYNC_AFTER_S} s: this node awaits "
+                                f"images every {self.image_period_steps} step(s); does the sim render less "
+                                f"often (its image_period_steps)?")
+
     def _resync_if_quiet(self) -> None:
         """Follow the smallest complete key kept aside once the followed episode was quiet for
         RESYNC_AFTER_S after that key completed."""
         now = time.monotonic()
+        self._report_missing_images(now)
         ready = [k for k, s in self._outside.items() if "completed_at" in s
                  and now - max(s["completed_at"], self._progress_at) >= RESYNC_AFTER_S]
         if ready:
