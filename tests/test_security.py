@@ -133,6 +133,37 @@ def test_oversized_and_malformed_messages_do_not_take_nodes_down(tmp_path, start
         client.close()
 
 
+def test_a_sim_rendering_less_often_than_the_policy_expects_is_named_in_the_policy_log(
+        tmp_path, start_node, ros_context):
+    """A sim with image_period_steps 5 and a policy node started by hand without it: the policy
+    answers step 0, then waits at step 1 for an image that never comes, and says so in its log
+    (once per step), naming both settings. With the same setting the episode runs through."""
+    stem = train_tiny(tmp_path)   # chunk 5: queries at steps 0, 5, 10, ...
+    sim = start_node("act_sim_node", "sim", {"config": str(ROOT / "config/sim_cpu.yaml"), "image_height_px": 24,
+                                            "image_width_px": 32, "episode_length_steps": 20,
+                                            "image_period_steps": 5})
+    client = SimClient(name="period_client", cameras=("top",))
+    try:
+        assert client.wait_obs(0, 0, timeout=30) is not None, sim.log()
+        policy = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked"},
+                            name="policy_default_period")
+        assert wait_for(lambda: "images not published" in policy.log(), 60, client.spin), policy.log()
+        line = next(x for x in policy.log().splitlines() if "images not published" in x)
+        assert "episode 0 step 1 has joint_states but no top image" in line and "every 1 step(s)" in line
+        assert client.wait_obs(0, 2, timeout=1) is None and policy.proc.poll() is None   # waits, alive
+        policy.stop()
+        # a fresh chunked policy starts with a query, so it joins at a step with images: the
+        # next episode's step 0 (joining at step 1 it could only report the missing camera)
+        assert client.reset().success
+        right = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked",
+                                                          "image_period_steps": 5}, name="policy_period_5")
+        assert client.wait_obs(1, 20, timeout=60) is not None, right.log()
+        assert sorted(k[2] for k in client.images if k[1] == 1) == [0, 5, 10, 15, 20]
+        assert "images not published" not in right.log()
+    finally:
+        client.close()
+
+
 class _RecordingController(LockstepController):
     """A real LockstepController whose policy only records which steps it was asked."""
 

@@ -218,12 +218,14 @@ class SimNode(Node):
             self._reject("positions", str(exc))
             return
         started = now_ns()
+        self._render_ns = 0   # stays 0 at a step the config does not render (image_period_steps)
         obs = self.sim.step(command)
         stepped = now_ns()
         following = (self.episode, obs.step)
         self.timing.add("sim command check", following, started - received)
         self.timing.add("sim physics", following, stepped - started - self._render_ns)
-        self.timing.add("sim render", following, self._render_ns)
+        if obs.images:
+            self.timing.add("sim render", following, self._render_ns)
         self._publish(obs)
 
     def close(self) -> None:
