@@ -59,6 +59,34 @@ def test_reset_and_the_camera_check_are_shared(stem):
     assert len(policy.sha256) == 64
 
 
+def test_image_period_is_checked_against_the_query_period_and_images_are_read_only_at_queries(stem):
+    chunked, every4 = ActPolicy(stem), ActPolicy(stem, execution=ExecutionConfig("chunked", 4))
+    ensemble = ActPolicy(stem, execution=ExecutionConfig("temporal_ensemble"))
+    assert (chunked.query_period_steps, every4.query_period_steps, ensemble.query_period_steps) == (8, 4, 1)
+    for period in (1, 2, 4, 8):
+        chunked.check_image_period(period)
+    every4.check_image_period(2)
+    ensemble.check_image_period(1)
+    for policy, period in ((chunked, 3), (chunked, 16), (every4, 8), (ensemble, 2)):
+        with pytest.raises(ValueError, match=f"image_period_steps={period}: this policy queries every "
+                                             f"{policy.query_period_steps} step"):
+            policy.check_image_period(period)
+    with pytest.raises(ValueError, match="image_period_steps must be an integer >= 1, got True"):
+        chunked.check_image_period(True)
+    # images only at the steps divisible by 8: the same commands as images at every step
+    rng = np.random.default_rng(1)
+    qpos = rng.normal(size=(17, 14))
+    frames = rng.integers(0, 255, (17, 24, 32, 3), np.uint8)
+    chunked.reset()
+    dense = [chunked.act(qpos[t], {"top": frames[t]}) for t in range(17)]
+    chunked.reset()
+    sparse = [chunked.act(qpos[t], {"top": frames[t]} if t % 8 == 0 else {}) for t in range(17)]
+    np.testing.assert_array_equal(np.stack(sparse), np.stack(dense))
+    every4.reset()
+    with pytest.raises(ValueError, match=r"lacks camera\(s\) \['top'\]"):
+        [every4.act(qpos[t], {"top": frames[t]} if t % 8 == 0 else {}) for t in range(17)]
+
+
 @pytest.mark.skipif(not has_cxx_compiler(),
                     reason="torch_compile needs a C++ compiler on PATH (the machines here have g++)")
 def test_torch_compile_inductor_frozen_is_close_to_eager_and_repeatable(stem):

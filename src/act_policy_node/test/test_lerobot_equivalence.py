@@ -30,6 +30,7 @@ from act_policy_node.core.execution import ExecutionConfig  # noqa: E402
 from act_policy_node.core.lerobot_checkpoint import (  # noqa: E402
     LeRobotCheckpointError, is_lerobot_checkpoint, load_lerobot_checkpoint)
 from act_policy_node.core.lerobot_policy import LeRobotActPolicy  # noqa: E402
+from act_policy_node.core.served_policy import has_cxx_compiler  # noqa: E402
 
 from lerobot_cases import CASES, STEPS, config_json_edit  # noqa: E402
 
@@ -74,6 +75,22 @@ def test_actions_match_lerobot_select_action(reference, name):
     assert chunk_diff <= TOL and diff <= TOL
     n = 1 if coeff is not None else CASES[name]["n_action_steps"]
     assert policy.queries == -(-STEPS // n)
+
+
+@needs_lerobot
+@pytest.mark.skipif(not has_cxx_compiler(),
+                    reason="torch_compile needs a C++ compiler on PATH (the machines here have g++)")
+def test_a_lerobot_checkpoint_compiled_still_matches_lerobot(reference):
+    """torch_compile inductor_frozen on a LeRobot checkpoint (the same compile_model as ours):
+    still within TOL of LeRobot's select_action, chunked, and repeatable."""
+    name = next(n for n, case in CASES.items() if case.get("temporal_ensemble_coeff") is None)
+    folder, qpos, images, want, _ = reference[name]
+    policy = LeRobotActPolicy(folder)
+    policy.compile_model("inductor_frozen")
+    got = _rollout(policy, qpos, images)
+    print(f"{name} compiled: max |diff| actions {np.abs(got - want).max():.2e}")
+    assert np.abs(got - want).max() <= TOL
+    np.testing.assert_array_equal(_rollout(policy, qpos, images), got)
 
 
 def _legacy_copy(src: Path, dst: Path) -> Path:
