@@ -6,6 +6,7 @@ length is chosen: does the cpu preset reach the original's ~50% on Insertion, an
 
     python scripts/learning_curve.py runs/zoo/cpu_insertion_encoder_s0 --task insertion \
         --poses config/poses/insertion_50.yaml --n-poses 10 --execution temporal_ensemble
+    python scripts/learning_curve.py RUN_DIR ... --execution chunked --image-period 20   # cheap
 
 The in-process rollout is the ROS path's twin (tests/test_determinism.py checks they agree bit
 for bit), so a point here is what `act-eval run` would record on those poses. Writes
@@ -66,6 +67,9 @@ def main(argv=None) -> int:
     parser.add_argument("--execution", default="temporal_ensemble", choices=("chunked", "temporal_ensemble"))
     parser.add_argument("--sim-config", default="config/sim_cpu.yaml")
     parser.add_argument("--steps", type=int, default=0, help="episode length (0: the task's)")
+    parser.add_argument("--image-period", type=int, default=1,
+                        help="render the camera only at the steps divisible by this (chunked: a "
+                             "divisor of the query period; same commands, ~6x faster episodes)")
     parser.add_argument("--only", choices=("all", "best_final"), default="all",
                         help="best_final: skip the periodic checkpoints")
     parser.add_argument("--out", type=pathlib.Path, default=None,
@@ -85,7 +89,7 @@ def main(argv=None) -> int:
 
     try:
         suite = load_pose_suite(args.poses, expected_task=args.task)
-        sim_cfg = load_sim_config(args.sim_config, {"task": args.task})
+        sim_cfg = load_sim_config(args.sim_config, {"task": args.task, "image_period_steps": args.image_period})
     except (ValueError, OSError) as exc:
         print(f"learning_curve: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
@@ -102,9 +106,18 @@ def main(argv=None) -> int:
     sim = make_sim(args.task, sim_cfg, steps)
     val = validation_by_step(args.run_dir)
     points = []
-    bar = tqdm(total=len(stems) * args.n_poses, unit="ep", desc=args.run_dir.name)
+    bar = None   # opened once the first checkpoint has passed the image-period check
     for label, step, stem in stems:
         policy = ActPolicy(stem, execution=ExecutionConfig(args.execution))
+        try:
+            policy.check_image_period(sim_cfg.image_period_steps)
+        except ValueError as exc:
+            if bar is not None:
+                bar.close()
+            print(f"learning_curve: error: {stem}: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
+        if bar is None:
+            bar = tqdm(total=len(stems) * args.n_poses, unit="ep", desc=args.run_dir.name)
         if step is None:
             step = int(policy.checkpoint.meta["provenance"]["step"])
         scores = []
