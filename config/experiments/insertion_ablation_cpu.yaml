@@ -9,6 +9,7 @@ pose_suite: config/poses/insertion_50.yaml
 sim_config: config/sim_cpu.yaml
 record_images: every_k
 record_every_k: 20
+image_period_steps: 20     # render only the frames the chunked queries and the bags read (docs/evaluation.md)
 arms:
   - name: with_encoder
     policy: act
