@@ -1,7 +1,10 @@
 """experiment.json: one writer, one check, one reader; the hash and the file of every
 checked-in experiment config stay byte-identical to the ones recorded before the refactor
 (test/fixtures/experiment_records.json, computed from the code at 3330c6a; the two Insertion
-ablation configs, added later, from the code at fdcdc45)."""
+ablation configs, added later, from the code at fdcdc45; encoder_ablation_demo.yaml and
+insertion_ablation_cpu.yaml updated, and the two Insertion final-checkpoint configs added, when
+they gained `image_period_steps: 20` / were written: the entries differ from the old ones in
+that field and the hash only)."""
 import json
 import pathlib
 
