@@ -27,15 +27,16 @@ import torch  # noqa: F401  (before MuJoCo/OSMesa: docs/known_issues.md)
 STEP_STEM = re.compile(r"^step_(\d{6,})$")
 
 
-def checkpoint_stems(run_dir: pathlib.Path, include_periodic: bool = True):
-    """[(label, step or None, stem path)] of the run: periodic by step, then best, final."""
+def checkpoint_stems(run_dir: pathlib.Path, include_periodic: bool = True, every_steps: int = 0):
+    """[(label, step or None, stem path)] of the run: periodic by step (only those at multiples
+    of `every_steps` when it is > 0), then best, final."""
     found = []
     for weights in sorted(run_dir.glob("*.safetensors")):
         stem = weights.with_suffix("")
         if not stem.with_suffix(".json").is_file():
             continue
         match = STEP_STEM.match(stem.name)
-        if match and include_periodic:
+        if match and include_periodic and (every_steps <= 0 or int(match.group(1)) % every_steps == 0):
             found.append((stem.name, int(match.group(1)), stem))
         elif stem.name in ("best", "final"):
             found.append((stem.name, None, stem))
@@ -72,6 +73,8 @@ def main(argv=None) -> int:
                              "divisor of the query period; same commands, ~6x faster episodes)")
     parser.add_argument("--only", choices=("all", "best_final"), default="all",
                         help="best_final: skip the periodic checkpoints")
+    parser.add_argument("--every-steps", type=int, default=0,
+                        help="only the periodic checkpoints at multiples of this step (0: all)")
     parser.add_argument("--out", type=pathlib.Path, default=None,
                         help="output stem (default RUN_DIR/learning_curve_<execution>)")
     args = parser.parse_args(argv)
@@ -93,7 +96,7 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:
         print(f"learning_curve: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    stems = checkpoint_stems(args.run_dir, include_periodic=args.only == "all")
+    stems = checkpoint_stems(args.run_dir, include_periodic=args.only == "all", every_steps=args.every_steps)
     if not stems:
         print(f"learning_curve: error: {args.run_dir}: no checkpoints (<stem>.safetensors + .json)",
               file=sys.stderr)

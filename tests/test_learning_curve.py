@@ -26,6 +26,8 @@ def test_periodic_checkpoints_by_step_then_best_and_final(tmp_path):
     assert found == [("step_002000", 2000), ("step_010000", 10000), ("best", None), ("final", None)]
     only = [label for label, _, _ in learning_curve.checkpoint_stems(tmp_path, include_periodic=False)]
     assert only == ["best", "final"]
+    every = [label for label, _, _ in learning_curve.checkpoint_stems(tmp_path, every_steps=5000)]
+    assert every == ["step_010000", "best", "final"]
 
 
 def test_validation_criterion_by_step_skips_unreadable_lines(tmp_path):
