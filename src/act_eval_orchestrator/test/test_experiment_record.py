@@ -4,7 +4,7 @@ checked-in experiment config stay byte-identical to the ones recorded before the
 ablation configs, added later, from the code at fdcdc45; encoder_ablation_demo.yaml and
 insertion_ablation_cpu.yaml updated, and the two Insertion final-checkpoint configs added, when
 they gained `image_period_steps: 20` / were written: the entries differ from the old ones in
-that field and the hash only)."""
+that field and the hash only; the final-checkpoint and LeRobot ablation configs recorded as written)."""
 import json
 import pathlib
 
