@@ -9,7 +9,9 @@ trained, its validation L1 and KL (nats), parameter count, file size, the harnes
 (weights + sidecar, as every episode records it) and the code revision that trained it; the
 full sha256 of each weights file (what a re-trained export must match bit for bit), the zoo's
 size on disk, and the commands that reproduce each one (from the sidecar's export block).
-With --results, the per-arm/per-seed success rates of an `act-eval run` on the zoo are added.
+With --results, the per-arm/per-seed success rates of an `act-eval run` on the zoo are added;
+an "Evaluated" section already in zoo/README.md whose experiment no --results names is kept as
+it is (the bags it came from are not in the repository, so it cannot be rewritten here).
 """
 from __future__ import annotations
 
@@ -78,6 +80,19 @@ def rows(zoo: pathlib.Path) -> list[dict]:
 
 def fmt(v, spec):
     return "-" if v is None else format(v, spec)
+
+
+def split_evaluated(lines: list[str]) -> dict:
+    """{"## Evaluated: ..." heading: its lines up to the next level-2 heading} of a README."""
+    sections, current = {}, None
+    for line in lines:
+        if line.startswith("## "):
+            current = line if line.startswith("## Evaluated: ") else None
+            if current:
+                sections[current] = []
+        if current:
+            sections[current].append(line)
+    return sections
 
 
 def results_section(path: pathlib.Path) -> list[str]:
@@ -167,9 +182,15 @@ def main(argv=None) -> int:
     for r in table:
         lines += [f"`{r['path']}`:", "```bash", *r["reproduce"], "```"]
     lines.append("")
+    new_sections = {}
     for res in args.results:
-        lines += results_section(pathlib.Path(res))
-    (zoo / "README.md").write_text("\n".join(lines), encoding="utf-8")
+        new_sections.update(split_evaluated(results_section(pathlib.Path(res))))
+    readme = zoo / "README.md"
+    old = split_evaluated(readme.read_text(encoding="utf-8").splitlines()) if readme.is_file() else {}
+    for heading in [*old, *(h for h in new_sections if h not in old)]:
+        lines += new_sections.get(heading, old.get(heading))
+    text = "\n".join(lines)
+    readme.write_text(text if text.endswith("\n") else text + "\n", encoding="utf-8")
     print(f"wrote {zoo / 'README.md'} ({len(table)} checkpoints)")
     return 0
 
