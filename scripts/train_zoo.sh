@@ -3,7 +3,7 @@
 # without the CVAE encoder, training seeds 0-2, on 50 scripted demos of TASK (Transfer Cube
 # by default; TASK=insertion for the Insertion zoo, named cpu_insertion_<variant>_s<seed>).
 #   source env.sh && scripts/train_zoo.sh            # all six; SEEDS="0" VARIANTS="encoder" for some
-#   TASK=insertion STEPS=16000 scripts/train_zoo.sh  # the Insertion zoo (issue 15)
+#   EXPORT="best final" TASK=insertion STEPS=10000 scripts/train_zoo.sh  # the Insertion zoo (issue 15)
 #   EXPORT="best final" scripts/train_zoo.sh         # also export the final weights (selection axis)
 # Training runs live in runs/zoo/<name>/ (git-ignored: periodic checkpoints and the resumable
 # 'last'); rerun after an interruption and each run continues from its last checkpoint

@@ -1,7 +1,7 @@
 # The encoder ablation on the second scripted task (issue 15): ACT with vs without its CVAE
 # encoder, cpu preset, three training seeds each, on the shared 50-pose Insertion suite,
 # chunked execution, paired by seed and pose. Checkpoints: the Insertion zoo, made by
-#   TASK=insertion STEPS=16000 scripts/train_zoo.sh       (zoo/README.md)
+#   EXPORT="best final" TASK=insertion STEPS=10000 scripts/train_zoo.sh   (zoo/README.md)
 # Until all six are trained, run the trained seeds: act-eval run THIS.yaml --seed 0 --workers 2
 name: insertion_ablation_cpu
 task: insertion

@@ -1,7 +1,7 @@
 # insertion_ablation_cpu.yaml with each run's FINAL checkpoint (the weights of its last step)
 # instead of its best-validation one: the selection axis of issue 15. Same poses, same arms;
 # `act-eval conditions bags/insertion_ablation_cpu bags/insertion_ablation_cpu_final ...` puts
-# both selections side by side. Checkpoints: EXPORT="best final" TASK=insertion STEPS=16000 scripts/train_zoo.sh
+# both selections side by side. Checkpoints: EXPORT="best final" TASK=insertion STEPS=10000 scripts/train_zoo.sh
 name: insertion_ablation_cpu_final
 task: insertion
 pose_suite: config/poses/insertion_50.yaml
