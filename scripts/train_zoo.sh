@@ -3,7 +3,7 @@
 # without the CVAE encoder, training seeds 0-2, on 50 scripted demos of TASK (Transfer Cube
 # by default; TASK=insertion for the Insertion zoo, named cpu_insertion_<variant>_s<seed>).
 #   source env.sh && scripts/train_zoo.sh            # all six; SEEDS="0" VARIANTS="encoder" for some
-#   EXPORT="best final" TASK=insertion STEPS=10000 scripts/train_zoo.sh  # the Insertion zoo (issue 15)
+#   EXPORT="best final" TASK=insertion scripts/train_zoo.sh  # the Insertion zoo (issue 15; 10000 steps)
 #   EXPORT="best final" scripts/train_zoo.sh         # also export the final weights (selection axis)
 # Training runs live in runs/zoo/<name>/ (git-ignored: periodic checkpoints and the resumable
 # 'last'); rerun after an interruption and each run continues from its last checkpoint
@@ -12,9 +12,14 @@
 # holding the provenance and the commands below. DEVICE=auto uses a GPU when there is one.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-STEPS="${STEPS:-8000}"
 DEVICE="${DEVICE:-auto}"
 TASK="${TASK:-transfer_cube}"
+# Each zoo's length: 8000 for Transfer Cube (REFERENCE section 8), 10000 for Insertion (its first
+# run's learning curve, docs/results/insertion_zoo.md).
+case "$TASK" in
+  insertion) STEPS="${STEPS:-10000}" ;;
+  *) STEPS="${STEPS:-8000}" ;;
+esac
 DATA="${DATA:-data/${TASK}_50}"
 SEEDS="${SEEDS:-0 1 2}"
 VARIANTS="${VARIANTS:-encoder no_encoder}"

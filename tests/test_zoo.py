@@ -50,12 +50,16 @@ def test_zoo_checkpoint_is_what_its_name_says(stem):
 
 def test_zoo_experiments_name_zoo_checkpoints():
     for name in ("encoder_ablation_cpu", "encoder_ablation_cpu_ensemble", "encoder_ablation_demo",
-                 "insertion_ablation_cpu", "insertion_ablation_cpu_ensemble"):
+                 "insertion_ablation_cpu", "insertion_ablation_cpu_ensemble",
+                 "encoder_ablation_cpu_final", "encoder_ablation_cpu_ensemble_final",
+                 "insertion_ablation_cpu_final", "insertion_ablation_cpu_ensemble_final"):
         exp = yaml.safe_load((ROOT / f"config/experiments/{name}.yaml").read_text())
         stems = [s for arm in exp["arms"] for s in arm["checkpoints"].values()]
         assert len(stems) == 6 and all(NAME.match(s.split("/")[1]) for s in stems), stems
         tasks = {NAME.match(s.split("/")[1]).group(1) or "transfer_cube" for s in stems}
         assert tasks == {exp["task"]}, (name, tasks)
+        selection = {s.split("/")[2] for s in stems}
+        assert selection == {"final" if name.endswith("_final") else "best"}, (name, selection)
         committed = {str(p.relative_to(ROOT)) for p in CHECKPOINTS
-                     if p.name == "best" and (NAME.match(p.parent.name).group(1) or "transfer_cube") == exp["task"]}
+                     if p.name in selection and (NAME.match(p.parent.name).group(1) or "transfer_cube") == exp["task"]}
         assert committed <= set(stems)
