@@ -22,7 +22,9 @@ from act_eval_orchestrator.core.bagfile import read_bag_messages
 from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, cpu_seconds, descendants, start_cluster
 from nodeproc import ROOT
 
-STEPS = 150   # long enough that a node removed after the first bag still interrupts an episode on an idle machine
+# Long enough that a node removed after the first bag still interrupts an episode (150 was too
+# short on the faster AMX CPU: seen once, the busy actor finished before its node went).
+STEPS = 300
 POSES = [3, 4, 5]
 
 
