@@ -256,8 +256,12 @@ def main() -> int:
     poses = yaml.safe_load(suite.read_text())["poses"][: args.episodes]
     torch.set_num_threads(1)  # the policy node's default, for a like-for-like comparison
     sim_cfg = load_sim_config(args.sim_config)
+
+    def periods_of(mode):   # the image periods measured in `mode`: ensembled queries need every frame
+        return list(dict.fromkeys(args.image_period)) if mode == "chunked" else [1]
+
     sims = {p: make_sim("transfer_cube", dataclasses.replace(sim_cfg, image_period_steps=p), args.steps)
-            for p in sorted(set(args.image_period) | {1})}
+            for p in sorted({p for mode in args.modes for p in periods_of(mode)})}
     print(f"checkpoint(s) {', '.join(map(str, checkpoints))}: {args.episodes} episode(s) of {args.steps} "
           f"steps, Transfer Cube, "
           f"sim config {pathlib.Path(args.sim_config).name}; load average {os.getloadavg()[0]:.2f} "
@@ -267,9 +271,8 @@ def main() -> int:
     for index, checkpoint in enumerate(checkpoints):
         kind = f"{index}:{checkpoint_format(checkpoint)}"   # in the labels when there are several
         for mode in args.modes:
-            periods = args.image_period if mode == "chunked" else [1]
             for threads, compiled, period in [(t, c, p) for t in args.threads for c in args.torch_compile
-                                              for p in dict.fromkeys(periods)]:
+                                              for p in periods_of(mode)]:
                 torch.set_num_threads(threads)   # in process as the node (the arm's num_threads)
                 policy = load_policy(checkpoint, execution=ExecutionConfig(mode=mode), device="cpu")
                 policy.compile_model(compiled)
