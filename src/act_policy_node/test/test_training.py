@@ -111,3 +111,29 @@ def test_host_cpu_reads_native_bf16_from_the_cpu_flags():
     assert host_cpu(plain)["native_bf16"] is False
     assert host_cpu("")["native_bf16"] is None and host_cpu("")["model"] is None
     assert host_cpu()["torch_cpu_capability"]        # this machine: read from /proc/cpuinfo
+
+
+def test_a_run_that_dies_before_its_first_checkpoint_resumes(tiny_data, tmp_path, tiny_cfg):
+    """A fresh run is resumable from step 0: one that stops before its first periodic
+    checkpoint (here a step that raises, as a killed process would stop) continues on the next
+    start and ends with the weights of an uninterrupted run."""
+    cfg = tiny_cfg.replace(steps=4, val_every_steps=2, checkpoint_every_steps=1000)
+    Trainer(cfg, tiny_data, tmp_path / "whole", progress=False).run()
+    dying = Trainer(cfg, tiny_data, tmp_path / "cut", progress=False)
+    real_step, calls = dying.train_step, []
+
+    def step_then_die(batch):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("killed")
+        return real_step(batch)
+
+    dying.train_step = step_then_die
+    with pytest.raises(RuntimeError, match="killed"):
+        dying.run()
+    assert not (tmp_path / "cut/final.safetensors").exists()
+    resumed = Trainer(cfg, tiny_data, tmp_path / "cut", progress=False)
+    assert resumed.resuming and resumed.step == 0
+    resumed.run()
+    a, c = (_weights(tmp_path / d / "final.safetensors") for d in ("whole", "cut"))
+    assert all(torch.equal(a[k], c[k]) for k in a), "resume from step 0 must equal a fresh run"

@@ -263,6 +263,11 @@ class Trainer:
                   f"({self.host_cpus[-1]['model']}: no amx_bf16 / avx512_bf16): steps run about 2x "
                   f"slower than float32 here, and the results may differ from an AMX machine's "
                   f"in the last bits (docs/results/policy_train_step_time.md)", file=sys.stderr)
+        if not self.resuming:
+            # A resumable 'last' from step 0 on: a run killed before its first periodic
+            # checkpoint (SIGKILL, a session's end, a crash) continues on rerun instead of
+            # leaving a folder the next start must refuse. Saving draws no random numbers.
+            self._save("last", with_state=True)
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not self.progress,
                    desc=f"train {cfg.variant}", dynamic_ncols=True)
         try:
