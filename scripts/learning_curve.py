@@ -181,7 +181,14 @@ def plot(record, path: pathlib.Path) -> pathlib.Path:
         twin.plot(*zip(*sorted(set(vals)), strict=True), color="grey", ls=":", label="validation criterion")
         twin.set_ylabel("validation criterion (L1 [+ beta KL])", color="grey")
     ax.set_title(f"{pathlib.Path(record['run_dir']).name}: {record['task']}, {record['execution']}", fontsize=10)
-    ax.legend(loc="lower right", fontsize=8)
+    # Below the axes, with the validation line's entry: inside, the box hid whichever marker
+    # fell under it (the best checkpoint's, in the first Insertion run's plot).
+    handles, labels = ax.get_legend_handles_labels()
+    if vals:
+        more_handles, more_labels = twin.get_legend_handles_labels()
+        handles, labels = handles + more_handles, labels + more_labels
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=len(labels), fontsize=8,
+              frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
