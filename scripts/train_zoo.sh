@@ -30,22 +30,41 @@ case "$TASK" in
 esac
 demos_cmd=(act-sim demos --task "$TASK" --episodes 50 --seed 0 --out "$DATA"
            --config config/sim_cpu.yaml)
-if [ ! -f "$DATA/manifest.json" ]; then
-  "${demos_cmd[@]}"
-fi
 for seed in $SEEDS; do
   for variant in $VARIANTS; do
     name="${prefix}_${variant}_s${seed}"
     train_cmd=(act-policy train --config config/policy/cpu.yaml --variant "$variant"
                --data "$DATA" --seed "$seed" --steps "$STEPS" --out "runs/zoo/$name")
+    # Train only for an export still missing (a committed zoo is not re-trained because runs/
+    # is gone), unless the run is there already.
+    missing=""
+    for which in $EXPORT; do
+      [ -f "zoo/$name/$which.safetensors" ] || missing="$missing $which"
+    done
+    [ -n "$missing" ] || continue
     if [ ! -f "runs/zoo/$name/final.safetensors" ]; then
+      [ -f "$DATA/manifest.json" ] || "${demos_cmd[@]}"
       "${train_cmd[@]}" --device "$DEVICE"
     fi
     for which in $EXPORT; do
+      export_cmd=(act-policy export "runs/zoo/$name/$which" "zoo/$name/$which" --dtype bfloat16)
       if [ ! -f "zoo/$name/$which.safetensors" ]; then
-        export_cmd=(act-policy export "runs/zoo/$name/$which" "zoo/$name/$which" --dtype bfloat16)
         "${export_cmd[@]}" --reproduce "${demos_cmd[*]}" --reproduce "${train_cmd[*]}" \
           --reproduce "${export_cmd[*]}"
+      else
+        # Re-trained for another export: this one must come out bit for bit as committed.
+        check="$(mktemp -d)"
+        act-policy export "runs/zoo/$name/$which" "$check/$which" --dtype bfloat16 >/dev/null
+        if ! cmp -s "$check/$which.safetensors" "zoo/$name/$which.safetensors"; then
+          echo "train_zoo: error: runs/zoo/$name/$which re-trained here differs from the committed" \
+               "zoo/$name/$which.safetensors (sha256 $(sha256sum < "$check/$which.safetensors" | cut -c1-12)" \
+               "vs $(sha256sum < "zoo/$name/$which.safetensors" | cut -c1-12)); another CPU kind or stack?" \
+               "(zoo/README.md)" >&2
+          rm -rf "$check"
+          exit 1
+        fi
+        rm -rf "$check"
+        echo "train_zoo: zoo/$name/$which.safetensors reproduced bit for bit"
       fi
     done
   done

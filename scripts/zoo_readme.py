@@ -66,7 +66,10 @@ def rows(zoo: pathlib.Path) -> list[dict]:
             "best_step": prov.get("step"), "steps": cfg.get("steps"),
             "val_l1": val.get("l1"), "val_kl": val.get("kl"),
             "parameters": meta.get("parameters"),
-            "bytes": weights.stat().st_size + sidecar.stat().st_size,
+            # A final whose weights are best's (scripts/zoo_final_from_best.py) is a symlink:
+            # no second copy in the repository.
+            "same_weights_as": export.get("same_weights_as") if weights.is_symlink() else None,
+            "bytes": (0 if weights.is_symlink() else weights.stat().st_size) + sidecar.stat().st_size,
             "mib": weights.stat().st_size / 2 ** 20,
             "dtype": export.get("weights_dtype", "float32"),
             "sha256": checkpoint_sha256(stem), "weights_sha256": _file_sha256(weights),
@@ -161,13 +164,19 @@ def main(argv=None) -> int:
             f"| `{r['path']}` | {r['task'] or '-'} | {r['variant']} | {r['seed']} "
             f"| {r['best_step']} / {r['steps']} "
             f"| {fmt(r['val_l1'], '.4f')} | {fmt(r['val_kl'], '.4f')} "
-            f"| {r['parameters'] / 1e6:.2f} M | {r['mib']:.1f} ({r['dtype']}) "
+            f"| {r['parameters'] / 1e6:.2f} M | {r['mib']:.1f} ({r['dtype']}"
+            f"{'; = ' + r['same_weights_as'] + ', symlink' if r['same_weights_as'] else ''}) "
             f"| `{r['sha256'][:12]}` | `{str(r['code_revision'])[:12]}` |")
     datasets = sorted({r["dataset_hash"] for r in table if r["dataset_hash"]})
     total = sum(r["bytes"] for r in table)
     lines += ["", f"Training data content hashes: {', '.join(f'`{d}`' for d in datasets)}.", "",
               f"Size: {len(table)} checkpoints, {total / 2 ** 20:.1f} MiB of weights and "
               "sidecars in the repository.", "",
+              *([f"{sum(1 for r in table if r['same_weights_as'])} final checkpoint(s) marked `= best, "
+                 "symlink` had their best validation at the last step: the trainer saved best and "
+                 "final from the same weights, so their weights file is best's "
+                 "(`scripts/zoo_final_from_best.py`; the sidecar's `export.why`).", ""]
+                if any(r["same_weights_as"] for r in table) else []),
               "## Bit-for-bit check of a re-trained checkpoint", "",
               "Training is deterministic per seed on one kind of machine and stack (the pinned "
               "torch; on a CPU, one with the same bf16 support: the zoo's CPU had AMX, and "

@@ -35,6 +35,13 @@ def test_zoo_checkpoint_is_what_its_name_says(stem):
     prov, export = loaded.meta["provenance"], loaded.meta["export"]
     assert prov["seed"] == int(seed) and re.fullmatch(r"[0-9a-f]{40}", prov["code_revision"])
     assert 0 < prov["step"] <= loaded.config.steps
+    weights = stem.with_suffix(".safetensors")
+    if stem.name == "final":
+        assert prov["step"] == loaded.config.steps
+    if weights.is_symlink():   # scripts/zoo_final_from_best.py: only a final whose best is its last step
+        assert stem.name == "final" and str(weights.readlink()) == "best.safetensors"
+        assert export["same_weights_as"] == "best"
+        assert load_checkpoint(stem.with_name("best")).meta["provenance"]["step"] == loaded.config.steps
     assert export["weights_dtype"] == "bfloat16" and len(export["reproduce"]) == 3
     assert f"--variant {variant}" in export["reproduce"][1] and f"--seed {seed}" in export["reproduce"][1]
     assert f"--task {task} " in export["reproduce"][0] and prov.get("task", task) == task

@@ -1,8 +1,10 @@
 # encoder_ablation_cpu.yaml with each zoo run's FINAL checkpoint (the weights of its last step) instead of its
 # best-validation one (chunked): the selection axis of issue 15, and the run of ours that
-# LeRobot's (which keeps no best-validation checkpoint) compares with. The zoo holds only
-# `best` so far; the finals come from re-training (deterministic per seed on an AMX CPU):
-#   EXPORT="best final" scripts/train_zoo.sh      (a re-trained best must match zoo/README.md's sha256)
+# LeRobot's (which keeps no best-validation checkpoint) compares with. The no-encoder runs'
+# best validation is their last step, so their final is their best (a symlink, written by
+# scripts/zoo_final_from_best.py); the encoder runs' finals come from re-training
+# (deterministic per seed on an AMX CPU; the re-trained best is checked against the committed one):
+#   EXPORT="best final" SEEDS="0 1 2" VARIANTS=encoder scripts/train_zoo.sh
 name: encoder_ablation_cpu_final
 task: transfer_cube
 pose_suite: config/poses/transfer_cube_50.yaml
