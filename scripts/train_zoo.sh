@@ -7,9 +7,11 @@
 #   EXPORT="best final" scripts/train_zoo.sh         # also export the final weights (selection axis)
 # Training runs live in runs/zoo/<name>/ (git-ignored: periodic checkpoints and the resumable
 # 'last'); rerun after an interruption and each run continues from its last checkpoint
-# (every 1000 steps). A finished run's best-validation checkpoint (the original's
-# policy_best.ckpt) is exported once to zoo/<name>/best with bf16 parameters, its sidecar
-# holding the provenance and the commands below. DEVICE=auto uses a GPU when there is one.
+# (every 1000 steps, and step 0). A finished run's best-validation checkpoint (the original's
+# policy_best.ckpt; and `final` with EXPORT) is exported once to zoo/<name>/ with bf16
+# parameters, its sidecar holding the provenance and the commands below. A run whose EXPORT
+# files are all in zoo/ is not trained again; one re-trained for a missing export must give
+# the committed ones bit for bit, or the script stops. DEVICE=auto uses a GPU when there is one.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 DEVICE="${DEVICE:-auto}"
