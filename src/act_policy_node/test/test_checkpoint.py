@@ -119,3 +119,20 @@ def test_export_stores_parameters_in_bf16_and_loads_back_as_float32(tmp_path, ti
     assert loaded.meta["provenance"] == {"seed": 0, "step": 3}
     with pytest.raises(CheckpointError, match="already exists"):  # never overwrites
         export_checkpoint(tmp_path / "ck", tmp_path / "zoo" / "ck")
+
+
+def test_checkpoint_files_get_the_umask_mode_not_safetensors_0600(tmp_path, tiny_cfg):
+    """safetensors creates its files 0600; a zoo shared between users must be readable by them."""
+    import os
+    old = os.umask(0o022)
+    try:
+        _save(tmp_path, tiny_cfg)
+        export_checkpoint(tmp_path / "ck", tmp_path / "zoo" / "ck")
+        os.umask(0o027)
+        _save(tmp_path, tiny_cfg, name="ck2")
+    finally:
+        os.umask(old)
+    for path in (tmp_path / "ck.safetensors", tmp_path / "ck.json", tmp_path / "zoo" / "ck.safetensors",
+                 tmp_path / "zoo" / "ck.json"):
+        assert path.stat().st_mode & 0o777 == 0o644, path
+    assert (tmp_path / "ck2.safetensors").stat().st_mode & 0o777 == 0o640

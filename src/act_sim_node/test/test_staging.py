@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from act_sim_node.core.staging import StagingFolder, remove_stale_partials
+from act_sim_node.core.staging import StagingFolder, process_umask, remove_stale_partials
 
 
 def _dead_pid() -> int:
@@ -53,6 +53,15 @@ def test_commit_renames_into_place_and_refuses_a_non_empty_destination(tmp_path)
         staging.commit()
     assert (tmp_path / "new" / "ds" / "a").read_text() == "1"
     assert not list((tmp_path / "new").glob(".ds.partial-*"))
+    # mkdtemp makes 0700 folders; the committed one has the umask's mode (0755 under 0022)
+    assert (tmp_path / "new" / "ds").stat().st_mode & 0o777 == 0o777 & ~process_umask()
+    old = os.umask(0o027)
+    try:
+        with StagingFolder(tmp_path / "new" / "ds027") as staging:
+            staging.commit()
+    finally:
+        os.umask(old)
+    assert (tmp_path / "new" / "ds027").stat().st_mode & 0o777 == 0o750
     with pytest.raises(FileExistsError), StagingFolder(tmp_path / "new" / "ds") as staging:
         staging.commit()
     assert not list((tmp_path / "new").glob(".ds.partial-*"))

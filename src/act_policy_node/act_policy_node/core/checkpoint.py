@@ -20,6 +20,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from act_sim_node.core.provenance import code_revision as _shared_code_revision
+from act_sim_node.core.staging import process_umask
 
 from .config import PolicyConfig, config_from_dict
 from .model import ACT, count_parameters
@@ -58,8 +59,12 @@ def checkpoint_paths(path) -> tuple[Path, Path]:
 
 
 def _atomic_write(path: Path, write) -> None:
+    """Write through `<path>.tmp` and rename, so a crash never leaves a half file at `path`.
+    The file gets the mode any new file gets under the process umask (0644 under 0022):
+    safetensors' writer creates 0600 files, which other users of a shared zoo could not read."""
     tmp = path.with_name(path.name + ".tmp")
     write(tmp)
+    os.chmod(tmp, 0o666 & ~process_umask())
     os.replace(tmp, path)
 
 

@@ -24,6 +24,20 @@ from typing import List, Optional
 _RANDOM = r"[a-z0-9_]{8}"
 
 
+def process_umask() -> int:
+    """The process umask, read from /proc (Linux) without changing it; elsewhere by setting
+    and restoring it (a moment in which another thread's new file would get 0022)."""
+    try:
+        for line in pathlib.Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _partial_pattern(name: str) -> "re.Pattern[str]":
     return re.compile(rf"\.{re.escape(name)}\.partial-(?:(?P<pid>\d+)-)?{_RANDOM}")
 
@@ -108,7 +122,9 @@ class StagingFolder:
         return self
 
     def commit(self) -> pathlib.Path:
-        """Rename the folder to out_dir (an empty out_dir is replaced); returns out_dir."""
+        """Rename the folder to out_dir (an empty out_dir is replaced); returns out_dir. It gets
+        the mode a new folder gets under the process umask (0755 under 0022), not mkdtemp's
+        0700, so a dataset in a shared folder is readable by its other users."""
         if self.out_dir.exists():
             try:
                 self.out_dir.rmdir()
@@ -116,6 +132,7 @@ class StagingFolder:
                 if exc.errno in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
                     raise FileExistsError(f"{self.out_dir}: exists and is not empty") from None
                 raise
+        os.chmod(self.path, 0o777 & ~process_umask())
         os.replace(self.path, self.out_dir)
         self.path = None
         return self.out_dir
