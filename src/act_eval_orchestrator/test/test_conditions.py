@@ -7,7 +7,8 @@ import pytest
 from act_eval_orchestrator.cli import main
 from act_eval_orchestrator.core import stats
 from act_eval_orchestrator.core.conditions import (build_conditions, checkpoint_implementation,
-                                                   checkpoint_selection, conclusion)
+                                                   checkpoint_selection, clip_interval_points,
+                                                   conclusion)
 from orchestrator_test_utils import write_checkpoint_files, write_episode, write_yaml
 
 SUCCESS = [0, 1, 2, 3, 4]
@@ -137,6 +138,14 @@ def test_condition_parts():
     assert checkpoint_selection(None) is None
     assert conclusion([0.01, 0.2]) == "A ahead" and conclusion([-0.3, -0.01]) == "B ahead"
     assert conclusion([-0.1, 0.1]) == "not shown" and conclusion(None) == "not computable"
+
+
+def test_plotted_intervals_stop_at_the_possible_range_and_say_so():
+    """Two seeds' t interval (e.g. [-328, +358] points) is drawn cut at +-100 with both ends
+    marked; an interval inside the range is drawn as it is."""
+    assert clip_interval_points([-3.281, 3.581]) == (-100.0, 100.0, True, True)
+    assert clip_interval_points([-0.19, 0.49]) == (-19.0, 49.0, False, False)
+    assert clip_interval_points([0.5, 1.2]) == (50.0, 100.0, False, True)
 
 
 def test_implementation_is_read_from_the_checkpoint_files(tmp_path):

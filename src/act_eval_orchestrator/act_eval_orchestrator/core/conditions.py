@@ -306,9 +306,22 @@ def render_markdown(table: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: A difference of two success rates lies in [-100, +100] points; the plot shows that range.
+POINTS_RANGE = 100.0
+
+
+def clip_interval_points(ci) -> tuple[float, float, bool, bool]:
+    """An interval (fractions) -> (low, high) in points clipped to +-POINTS_RANGE, and whether
+    each end was cut. A t interval over 2-3 seeds can be far wider than any difference can be;
+    drawn to scale it would squeeze every other row to a dot."""
+    low, high = 100 * float(ci[0]), 100 * float(ci[1])
+    return (max(low, -POINTS_RANGE), min(high, POINTS_RANGE), low < -POINTS_RANGE, high > POINTS_RANGE)
+
+
 def plot_conditions(table: Mapping[str, Any], path) -> pathlib.Path:
     """conditions.png: one line per row, the difference with its primary (thick) and
-    pose-paired bootstrap (thin) intervals, in points; 0 marked."""
+    pose-paired bootstrap (thin) intervals, in points, on the possible range -100..+100 (an
+    interval reaching past it is cut there and ends in an arrow); 0 marked."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -317,22 +330,31 @@ def plot_conditions(table: Mapping[str, Any], path) -> pathlib.Path:
     a, b = table["compare"]
     fig, ax = plt.subplots(figsize=(9, 0.45 * len(rows) + 1.8))
     labels = []
+    any_cut = False
     for y, r in enumerate(reversed(rows)):
         labels.append(f"{_title(r['task'])}: {r['implementation']}, {r['execution']}, {r['selection']}")
-        if r["bootstrap_ci"] is not None:
-            ax.plot([100 * v for v in r["bootstrap_ci"]], [y + 0.12] * 2, color="tab:orange", lw=1.5)
-        if r["t_ci"] is not None:
-            ax.plot([100 * v for v in r["t_ci"]], [y] * 2, color="tab:blue", lw=4, solid_capstyle="butt")
+        for ci, dy, style in ((r["bootstrap_ci"], 0.12, {"color": "tab:orange", "lw": 1.5}),
+                              (r["t_ci"], 0.0, {"color": "tab:blue", "lw": 4, "solid_capstyle": "butt"})):
+            if ci is None:
+                continue
+            low, high, cut_low, cut_high = clip_interval_points(ci)
+            ax.plot([low, high], [y + dy] * 2, **style)
+            for cut, x, marker in ((cut_low, low, "<"), (cut_high, high, ">")):
+                if cut:
+                    any_cut = True
+                    ax.plot([x], [y + dy], marker, color=style["color"], ms=7, clip_on=False)
         if r["difference"] is not None:
             ax.plot([100 * r["difference"]], [y], "o", color="black", ms=5)
     ax.axvline(0, color="grey", lw=1, ls="--")
+    ax.set_xlim(-POINTS_RANGE - 4, POINTS_RANGE + 4)
     ax.set_yticks(range(len(rows)))
     ax.set_yticklabels(labels, fontsize=8)
     ax.set_ylim(-0.6, len(rows) - 0.4)
     ax.set_xlabel(f"{a} minus {b}, success (points)")
     conf = round(100 * table["confidence"])
-    ax.set_title(f"{conf}% intervals: t over seeds (blue, primary), pose-paired bootstrap (orange)",
-                 fontsize=9)
+    cut_note = "\nan arrow at +-100: the interval goes on past the possible range" if any_cut else ""
+    ax.set_title(f"{conf}% intervals: t over seeds (blue, primary), pose-paired bootstrap (orange)"
+                 f"{cut_note}", fontsize=9)
     fig.tight_layout()
     out = pathlib.Path(path)
     fig.savefig(out, dpi=110)
