@@ -19,13 +19,14 @@ import time
 import numpy as np
 import pytest
 from act_eval_orchestrator.core.bagfile import read_bag_messages
-from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, cpu_seconds, descendants, start_cluster
+from act_eval_orchestrator.ray_cluster import OBJECT_STORE_MB, descendants, start_cluster
 from nodeproc import ROOT
 
-# Long enough that a node removed after the first bag still interrupts an episode (150 was too
-# short on the faster AMX CPU: seen once, the busy actor finished before its node went).
-STEPS = 300
-POSES = [3, 4, 5]
+# Four poses for two actors: when the first bag is in, three episodes are left and both actors
+# hold one (running, or queued to it), so a fault on either interrupts an episode (see
+# test_fault_mid_run). With three poses that depended on timing and failed both ways.
+STEPS = 200
+POSES = [3, 4, 5, 6]
 
 
 def write_experiment(folder: pathlib.Path, name: str) -> pathlib.Path:
@@ -120,14 +121,13 @@ def _actor_raylets():
     return found
 
 
-def _busy_actors(actors, window_s: float = 0.5):
-    """The actor pids whose process trees (the actor and the node processes it runs) used CPU
-    in the last `window_s`: a sim rendering in lockstep takes most of a core, an actor between
-    episodes, or done, next to none."""
-    trees = {a: [a, *descendants(a)] for a in actors}
-    before = {a: cpu_seconds(pids) for a, pids in trees.items()}
-    time.sleep(window_s)
-    return [a for a, pids in trees.items() if cpu_seconds(pids) - before[a] > 0.2 * window_s]
+def _signal_all(pids, sig) -> None:
+    """Send `sig` to each of `pids` that still exists."""
+    for pid in pids:
+        try:
+            os.kill(pid, sig)
+        except ProcessLookupError:
+            pass
 
 
 #: The suite runs the node-removal fault; ACT_RAY_ALL_FAULTS=1 adds kill -9 of an actor and a
@@ -139,10 +139,12 @@ OPTIONAL = pytest.mark.skipif(not ALL_FAULTS, reason="set ACT_RAY_ALL_FAULTS=1 f
 @pytest.mark.parametrize("fault", ["remove_node", pytest.param("kill9", marks=OPTIONAL),
                                    pytest.param("hang", marks=OPTIONAL)])
 def test_fault_mid_run(tmp_path, started, fault):
-    """Once the first bag is in, a busy actor's node is removed (remove_node), the actor is
-    killed with SIGKILL (kill9) or frozen with SIGSTOP (hang: the driver finds it silent and
-    kills it): its episode is rescheduled, Ray restarts the actor (on the node without an actor
-    when its own is gone), and the run ends with exactly the local run's bags."""
+    """When the first bag is in, both actors are frozen (SIGSTOP on their process trees), so
+    neither can finish what it holds. Then one actor's node is removed (remove_node), the actor
+    is killed with SIGKILL (kill9) or stays frozen (hang: the driver finds it silent and kills
+    it), and the other goes on: the lost episode is rescheduled, Ray restarts the actor (on the
+    node without an actor when its own is gone), and the run ends with exactly the local run's
+    bags."""
     local_run, cluster = started
     spare = cluster.add_node(num_cpus=1, object_store_memory=OBJECT_STORE_MB * 2 ** 20)
     folder = tmp_path / "bags" / "tiny_ray"
@@ -150,30 +152,40 @@ def test_fault_mid_run(tmp_path, started, fault):
     driver = subprocess.Popen(["act-eval", "run", str(write_experiment(tmp_path, "tiny_ray")), "--bags",
                                str(tmp_path / "bags"), "--quiet", "--no-report", "--ray", cluster.address,
                                "--actors", "2"], stdout=log, stderr=subprocess.STDOUT, text=True)
+    frozen = []
     try:
         deadline = time.monotonic() + 400
+        # Four poses, two actors: once one bag is written, three episodes remain. The actor that
+        # wrote it is given the third pose (or has it queued: a frozen actor still holds a call
+        # sent to it); the other runs the second, unless it has just finished it, and then it is
+        # given the fourth. Either way both hold an unrecorded episode while they are frozen,
+        # whatever the machine's speed (timing-based choices of the moment failed on fast CPUs).
         while not list(folder.glob("scripted/seed0/pose*/episode.json")):
             assert driver.poll() is None and time.monotonic() < deadline, (tmp_path / "driver.log").read_text()
-            time.sleep(0.2)
+            time.sleep(0.05)
         actors = _actor_raylets()
         assert len(actors) == 2, actors
-        # The fault must hit an actor with an episode in flight: with 3 poses and 2 actors, the
-        # other one may just have returned its last episode (seen once: nothing rescheduled).
-        busy = []
-        while not busy:
-            assert driver.poll() is None and time.monotonic() < deadline, (tmp_path / "driver.log").read_text()
-            busy = _busy_actors(actors)
+        trees = {a: [a, *descendants(a)] for a in actors}
+        for pids in trees.values():
+            _signal_all(pids, signal.SIGSTOP)
+            frozen += pids
+        recorded = len(list(folder.glob("scripted/seed0/pose*/episode.json")))
+        assert recorded <= 2, recorded
+        victim, other = sorted(actors)
         if fault == "remove_node":
             raylets = {node.all_processes["raylet"][0].process.pid: node for node in cluster.worker_nodes}
-            victim = raylets[actors[busy[0]]]
             # Ray may have placed an actor on the node added above: the node left without an
             # actor, whichever it is, is where the restarted actor goes.
             assert len(set(raylets) - set(actors.values())) == 1, (raylets, actors)
-            cluster.remove_node(victim, allow_graceful=False)
-        else:
-            os.kill(busy[0], signal.SIGKILL if fault == "kill9" else signal.SIGSTOP)
+            cluster.remove_node(raylets[actors[victim]], allow_graceful=False)
+        elif fault == "kill9":
+            os.kill(victim, signal.SIGKILL)
+        # the victim's node processes (they stop when their actor is gone) and the other actor
+        # go on; a hung victim stays frozen until the driver kills it
+        _signal_all([p for p in frozen if p != victim], signal.SIGCONT)
         driver.wait(timeout=400)
     finally:
+        _signal_all(frozen, signal.SIGCONT)
         if driver.poll() is None:
             driver.send_signal(signal.SIGINT)
             driver.wait(timeout=60)

@@ -158,6 +158,8 @@ def test_a_sim_rendering_less_often_than_the_policy_expects_is_named_in_the_poli
         right = start_node("act_policy_node", "policy", {"checkpoint": str(stem), "execution": "chunked",
                                                           "image_period_steps": 5}, name="policy_period_5")
         assert client.wait_obs(1, 20, timeout=60) is not None, right.log()
+        # the image of step 20 comes on its own topic, at times after that step's joint state
+        assert wait_for(lambda: ("top", 1, 20) in client.images, 10, client.spin), sorted(client.images)
         assert sorted(k[2] for k in client.images if k[1] == 1) == [0, 5, 10, 15, 20]
         assert "images not published" not in right.log()
     finally:
