@@ -26,7 +26,7 @@ import sys
 from rosbags.rosbag2 import Reader
 
 #: Fields of episode.json that say how and when the episode ran, not what happened in it.
-VOLATILE_KEYS = ("wall_time_s", "code_revision", "sim_episode_id")
+VOLATILE_KEYS = ("wall_time_s", "code_revision", "sim_episode_id", "host")
 HARNESS_TOPIC = "/harness/episode"
 
 

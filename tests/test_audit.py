@@ -175,6 +175,35 @@ def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     assert by_bag[("act/seed0/pose0", "resim")].startswith("step 11:")    # the state after it
     assert by_bag[("act/seed0/pose0", "repolicy")].startswith("step 10:")
     assert by_bag[("scripted/seed0/pose1", "repolicy")].startswith("step 20:")
+    # recorded here: the messages name no machine
+    assert not any("recorded on" in m for m in by_bag.values()), by_bag
+
+
+def test_a_difference_on_a_bag_from_another_kind_of_cpu_names_both(recorded, tmp_path):
+    """Float32 results differ in the last bits between instruction sets, so a re-run that
+    differs on a bag recorded on another kind of CPU (or before records named one) says so."""
+    from act_policy_node.core.host import describe, this_host
+
+    here = this_host()
+    assert json.loads((recorded / "act/seed0/pose0/episode.json").read_text())["host"] == here
+    copy = tampered_copy(recorded, tmp_path)
+    other = {"model": "Some Other CPU", "native_bf16": True, "torch_cpu_capability": "AVX512"}
+    patch_record(copy / "act/seed0/pose0", host=other)
+    change_command(copy / "act/seed0/pose0", step=10)
+    patch_record(copy / "act/seed0/pose1", host=other)        # passes: nothing differs
+    path = copy / "scripted/seed0/pose1/episode.json"
+    record = json.loads(path.read_text())
+    record.pop("host")                                         # a record made before `host` existed
+    path.write_text(json.dumps(record, indent=1, sort_keys=True))
+    rewrite_bag(copy / "scripted/seed0/pose1", lambda topic, msg: "keep")
+    change_command(copy / "scripted/seed0/pose1", step=20)
+    report = audit_experiment(copy, repolicy=True)
+    by_bag = {(p.bag, p.kind): p.message for p in report.problems}
+    assert set(by_bag) == {("act/seed0/pose0", "resim"), ("act/seed0/pose0", "repolicy"),
+                           ("scripted/seed0/pose1", "resim"), ("scripted/seed0/pose1", "repolicy")}
+    note = f"recorded on Some Other CPU (AVX512), audited on {describe(here)}"
+    assert note in by_bag[("act/seed0/pose0", "repolicy")] and note in by_bag[("act/seed0/pose0", "resim")]
+    assert f"recorded on an unrecorded CPU, audited on {describe(here)}" in by_bag[("scripted/seed0/pose1", "repolicy")]
 
 
 def patch_record(folder: pathlib.Path, bag_too: bool = True, **changes) -> None:

@@ -18,6 +18,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import rclpy
 
+from act_policy_node.core.host import this_host
 from act_sim_node.core.config import load_sim_config
 from act_sim_node.core.provenance import code_revision
 
@@ -227,7 +228,7 @@ def episode_record(cfg, suite, cell: Episode, steps: int, data: dict, sim_cfg, e
         record_every_k=cfg.record_every_k,
         frame_sha256={cam: [hashes.get(k) for k in range(steps + 1)]
                       for cam, hashes in data["frame_sha256"].items()},
-        sim_config=sim_cfg.to_dict())
+        sim_config=sim_cfg.to_dict(), host=this_host())
 
 
 def sim_settings(cfg):

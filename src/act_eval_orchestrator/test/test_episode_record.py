@@ -32,7 +32,8 @@ def fields(**changes):
         episode_length_steps=STEPS, code_revision="0" * 40, rewards=[0] * STEPS, max_reward=0,
         success=False, stages_reached=[False] * 4, wall_time_s=0.5, sim_episode_id=1,
         record_images="every_k", record_every_k=20,
-        frame_sha256={c: ["a" * 64] * (STEPS + 1) for c in sim_config["cameras"]}, sim_config=sim_config)
+        frame_sha256={c: ["a" * 64] * (STEPS + 1) for c in sim_config["cameras"]}, sim_config=sim_config,
+        host={"model": "Hand CPU", "native_bf16": False, "torch_cpu_capability": "AVX2"})
     values.update(changes)
     return values
 
@@ -49,7 +50,19 @@ def test_make_and_read_round_trip(tmp_path):
         er.make_episode_record(**fields(colour="red"))
 
 
+def test_a_record_from_before_host_existed_is_still_a_record(tmp_path):
+    values = {k: v for k, v in fields().items() if k != "host"}
+    record = er.with_bag(er.make_episode_record(**values), "pose0.mcap")
+    er.write_episode_record(tmp_path, record)
+    assert er.read_episode_record(tmp_path) == record and "host" not in record
+
+
 @pytest.mark.parametrize("changes, message", [
+    ({"host": "AMD"}, "host must be a mapping of model, native_bf16 and torch_cpu_capability"),
+    ({"host": {"model": "x", "native_bf16": None}}, "host must be a mapping"),
+    ({"host": {"model": 5, "native_bf16": None, "torch_cpu_capability": "AVX2"}}, "host model must be a string"),
+    ({"host": {"model": None, "native_bf16": "yes", "torch_cpu_capability": "AVX2"}}, "host native_bf16 must be true or false"),
+    ({"host": {"model": None, "native_bf16": None, "torch_cpu_capability": "x" * 33}}, "host torch_cpu_capability must be"),
     ({"sim_config": "top"}, "sim_config must be a mapping"),
     ({"sim_config": {"task": "transfer_cube", "fps": 5}}, "sim_config has unknown key"),
     ({"sim_config": {"task": "transfer_cube", "cameras": "top"}}, "cameras must be a list"),

@@ -24,6 +24,8 @@ is checked against the experiment (experiment.json), never only against itself. 
    bit-identical; the first differing step is reported. With `repolicy`, in the same pass,
    the experiment's policy for (arm, seed) (core/policy_kinds.py) answers every step's
    re-simulated observation, and every recorded command must be its answer bit for bit.
+   Both hold on the kind of CPU that recorded the bag (its record's `host`); a difference on
+   a bag recorded on another kind, or before records named their CPU, says so.
 Across bags: every grid cell recorded exactly once.
 
 The sim core (MuJoCo) and the policy core (torch) are imported lazily, torch first.
@@ -140,10 +142,23 @@ class Auditor:
         self.resimulated += 1
         self.repolicy_checked += repolicy is not None
         if resim:
-            add("resim", resim)
+            add("resim", resim + self._host_note(episode))
         if policy_problem:
-            add("repolicy", policy_problem)
+            add("repolicy", policy_problem + self._host_note(episode))
         return problems, episode
+
+    def _host_note(self, episode: Dict[str, Any]) -> str:
+        """For a re-run that differs: '' when the bag was recorded on this kind of CPU, else a
+        note naming both (float32 results differ in the last bits between instruction sets,
+        act_policy_node/core/host.py)."""
+        from act_policy_node.core.host import describe, same_kind, this_host
+
+        here = this_host()
+        recorded = episode.get("host")
+        if same_kind(recorded, here):
+            return ""
+        return (f" (recorded on {describe(recorded)}, audited on {describe(here)}: a re-run is bit-for-bit "
+                f"only on the kind of CPU that recorded it; docs/evaluation.md, Determinism)")
 
     # ------------------------------------------------------------------ provenance
     def check_provenance(self, episode: Dict[str, Any]) -> List[str]:

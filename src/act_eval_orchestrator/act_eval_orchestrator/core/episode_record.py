@@ -2,7 +2,7 @@
 
 One module makes, writes, reads and validates it. `FIELDS` is the one key list: every key with
 its type and bounds; a record has exactly these keys (`bag`, the .mcap's name, is added by the
-bag writer). `make_episode_record(**fields)` validates a new record; `read_episode_record(folder)`
+bag writer; `host` is absent from records made before it existed). `make_episode_record(**fields)` validates a new record; `read_episode_record(folder)`
 refuses anything that is not a regular file of at most MAX_RECORD_BYTES, not JSON, or has a
 missing, unknown, wrong-typed or out-of-bounds field, raising `EpisodeRecordError` (one line)
 before any field is used. Cross-field bounds: `rewards` has episode_length_steps entries and
@@ -126,6 +126,17 @@ def _frames(v) -> Optional[str]:
     return None
 
 
+def _host(v) -> Optional[str]:
+    if not isinstance(v, dict) or set(v) != {"model", "native_bf16", "torch_cpu_capability"}:
+        return "must be a mapping of model, native_bf16 and torch_cpu_capability"
+    for key, check in (("model", _text(256, optional=True)), ("torch_cpu_capability", _text(32)),
+                       ("native_bf16", lambda x: None if x is None else _bool(x))):
+        problem = check(v[key])
+        if problem:
+            return f"{key} {problem}"
+    return None
+
+
 def _sim_config(v) -> Optional[str]:
     from act_sim_node.core.config import SimConfig
 
@@ -188,9 +199,12 @@ FIELDS: Tuple[Field, ...] = (
     Field("record_every_k", _int(1, MAX_EPISODE_STEPS), "k for record_images=every_k"),
     Field("frame_sha256", _frames, "{camera: sha256 hex of frames 0..T}"),
     Field("sim_config", _sim_config, "the SimConfig the sim ran with (as a dict)"),
+    Field("host", _host, "the CPU the episode's policy ran on (act_policy_node.core.host.host_cpu)"),
     Field("bag", _text(256, optional=True), "the .mcap file's name (added by the bag writer)"),
 )
 KEYS: Tuple[str, ...] = tuple(f.name for f in FIELDS)
+#: Keys a record may lack: records written before the key existed are still records.
+OPTIONAL_KEYS: Tuple[str, ...] = ("host",)
 #: Keys `make_episode_record` takes (the bag writer adds `bag`).
 MADE_KEYS: Tuple[str, ...] = tuple(k for k in KEYS if k != "bag")
 
@@ -201,7 +215,7 @@ def validate_episode_record(record: Any, where: str = "episode record",
     cross-field lengths; returns it. Raises EpisodeRecordError naming `where` and the field."""
     if not isinstance(record, dict):
         raise EpisodeRecordError(f"{where}: not a JSON object")
-    missing = [k for k in keys if k not in record]
+    missing = [k for k in keys if k not in record and k not in OPTIONAL_KEYS]
     if missing:
         raise EpisodeRecordError(f"{where}: lacks {', '.join(missing)}")
     unknown = sorted(str(k)[:40] for k in set(record) - set(keys))

@@ -27,31 +27,10 @@ from tqdm import tqdm
 
 from ..core import checkpoint as ckpt
 from ..core.config import RESUMABLE_FIELDS, PolicyConfig
+from ..core.host import host_cpu  # noqa: F401 - re-exported (tests, provenance)
 from ..core.model import ACT, count_parameters, loss_terms
 from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, dataset_hash,
                       fixed_items, materialize, read_manifest, split_episodes)
-
-
-def host_cpu(cpuinfo: str | None = None) -> dict:
-    """The CPU that trains: its model name, whether it computes bf16 natively (AMX or
-    AVX512-BF16 in /proc/cpuinfo's flags; None where that file is missing or unreadable), and
-    torch's CPU capability. bf16 autocast results, and its speed, depend on this: a run is
-    reproducible bit for bit on the same kind of CPU (docs/results/policy_train_step_time.md)."""
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text()
-        except OSError:
-            cpuinfo = ""
-    model, flags = None, None
-    for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "model name" and model is None:
-            model = value.strip()
-        elif key.strip() == "flags" and flags is None:
-            flags = set(value.split())
-    native = None if flags is None else bool(flags & {"amx_bf16", "avx512_bf16"})
-    return {"model": model, "native_bf16": native,
-            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 
 SAMPLE_SEED_OFFSET = 7919  # latent-sampling generator seed = seed + this (distinct stream)

@@ -1,0 +1,64 @@
+"""The CPU a policy runs (or trains) on, as provenance.
+
+Float32 results of the same model on the same input differ in the last bits between
+instruction sets: torch's CPU kernels dispatch on the CPU (AVX512 on the AMX Xeon that trained
+the zoo, AVX2 on an AMD EPYC), and so do oneDNN's and MKL's. Measured on one AMD EPYC with
+`ATEN_CPU_CAPABILITY=default` against its own AVX2: the actions of
+zoo/cpu_insertion_encoder_s0/final differ by up to 2.5e-7 (docs/results/insertion_zoo.md). A
+rollout is bit-for-bit repeatable on one kind of CPU, so training records this (trainer.py)
+and so does every recorded episode (the orchestrator's episode record, key `host`); the audit
+names both machines when a re-run differs from a bag recorded on another kind.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Optional
+
+
+def host_cpu(cpuinfo: Optional[str] = None) -> dict:
+    """{"model": /proc/cpuinfo's first model name (None if unreadable), "native_bf16": AMX or
+    AVX512-BF16 among its flags (None if unreadable), "torch_cpu_capability": the instruction
+    set torch's CPU kernels use here (torch.backends.cpu.get_cpu_capability(), which honours
+    ATEN_CPU_CAPABILITY)}. Imports torch."""
+    import torch
+
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    model, flags = None, None
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name" and model is None:
+            model = value.strip()
+        elif key.strip() == "flags" and flags is None:
+            flags = set(value.split())
+    native = None if flags is None else bool(flags & {"amx_bf16", "avx512_bf16"})
+    return {"model": model, "native_bf16": native,
+            "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
+
+
+@lru_cache(maxsize=1)
+def _this_host_once() -> dict:
+    return host_cpu()
+
+
+def this_host() -> dict:
+    """host_cpu() of this process, computed once (a copy is returned each time)."""
+    return dict(_this_host_once())
+
+
+def same_kind(a: Optional[dict], b: Optional[dict]) -> bool:
+    """Whether two host_cpu() records describe the same kind of CPU for float32 results: same
+    model name and same torch CPU capability (native_bf16 follows from the model)."""
+    return bool(a) and bool(b) and a.get("model") == b.get("model") \
+        and a.get("torch_cpu_capability") == b.get("torch_cpu_capability")
+
+
+def describe(host: Optional[dict]) -> str:
+    """'<model> (<capability>)', or 'an unrecorded CPU'."""
+    if not host:
+        return "an unrecorded CPU"
+    return f"{host.get('model') or 'an unnamed CPU'} ({host.get('torch_cpu_capability') or '?'})"
