@@ -2,8 +2,9 @@
 
 One module makes, writes, reads and validates it. `FIELDS` is the one key list: every key with
 its type and bounds; a record has exactly these keys (`bag`, the .mcap's name, is added by the
-bag writer; `host` is absent from records made before it existed). `make_episode_record(**fields)` validates a new record; `read_episode_record(folder)`
-refuses anything that is not a regular file of at most MAX_RECORD_BYTES, not JSON, or has a
+bag writer; `host` is absent from records made before it existed).
+`make_episode_record(**fields)` validates a new record; `read_episode_record(folder)` refuses
+anything that is not a regular file of at most MAX_RECORD_BYTES, not JSON, or has a
 missing, unknown, wrong-typed or out-of-bounds field, raising `EpisodeRecordError` (one line)
 before any field is used. Cross-field bounds: `rewards` has episode_length_steps entries and
 every camera's `frame_sha256` list episode_length_steps + 1 (steps 0..T), so nothing is sized by
