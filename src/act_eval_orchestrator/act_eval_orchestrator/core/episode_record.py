@@ -200,7 +200,8 @@ FIELDS: Tuple[Field, ...] = (
     Field("record_every_k", _int(1, MAX_EPISODE_STEPS), "k for record_images=every_k"),
     Field("frame_sha256", _frames, "{camera: sha256 hex of frames 0..T}"),
     Field("sim_config", _sim_config, "the SimConfig the sim ran with (as a dict)"),
-    Field("host", _host, "the CPU the episode's policy ran on (act_policy_node.core.host.host_cpu)"),
+    Field("host", _host, "the CPU of the process that recorded the episode, where its nodes ran "
+                         "(act_policy_node.core.host.host_cpu; with --attach the policy may run elsewhere)"),
     Field("bag", _text(256, optional=True), "the .mcap file's name (added by the bag writer)"),
 )
 KEYS: Tuple[str, ...] = tuple(f.name for f in FIELDS)
