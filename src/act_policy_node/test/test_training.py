@@ -9,7 +9,8 @@ from torch.utils.data import default_collate
 
 from act_policy_node.core.checkpoint import load_checkpoint
 from act_policy_node.training.dataset import BatchPlan
-from act_policy_node.training.trainer import Trainer, host_cpu
+from act_policy_node.core.host import host_cpu
+from act_policy_node.training.trainer import Trainer
 
 
 def _weights(path):

@@ -4,7 +4,7 @@ Float32 results of the same model on the same input differ in the last bits betw
 instruction sets: torch's CPU kernels dispatch on the CPU (AVX512 on the AMX Xeon that trained
 the zoo, AVX2 on an AMD EPYC), and so do oneDNN's and MKL's. Measured on one AMD EPYC with
 `ATEN_CPU_CAPABILITY=default` against its own AVX2: the actions of
-zoo/cpu_insertion_encoder_s0/final differ by up to 2.5e-7 (docs/results/insertion_zoo.md). A
+zoo/cpu_insertion_encoder_s0/final differ by up to 1.7e-7 (scripts/bench_isa_rounding.py). A
 rollout is bit-for-bit repeatable on one kind of CPU, so training records this (trainer.py)
 and so does every recorded episode (the orchestrator's episode record, key `host`); the audit
 names both machines when a re-run differs from a bag recorded on another kind.

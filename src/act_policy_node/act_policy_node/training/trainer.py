@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from ..core import checkpoint as ckpt
 from ..core.config import RESUMABLE_FIELDS, PolicyConfig
-from ..core.host import host_cpu  # noqa: F401 - re-exported (tests, provenance)
+from ..core.host import host_cpu
 from ..core.model import ACT, count_parameters, loss_terms
 from .dataset import (BatchPlan, ChunkDataset, EpisodeStore, PlanSampler, dataset_hash,
                       fixed_items, materialize, read_manifest, split_episodes)
