@@ -49,6 +49,10 @@ def _print_dataset_summary(folder: pathlib.Path) -> None:
     print(f"  dataset {folder}: {len(files)} episodes, task {manifest['task']}, "
           f"{manifest['episode_length_steps']} steps each, {size_mb:.1f} MB, "
           f"content hash {manifest['content_hash'][:16]}")
+    host = manifest.get("host")
+    if isinstance(host, dict):   # recorded since the demos were found to differ across CPU kinds
+        print(f"  made on {host.get('model') or 'an unnamed CPU'} "
+              f"({' '.join(host.get('vector_flags') or []) or 'flags unknown'})")
     if files:
         with h5py.File(files[0], "r") as f:
             def show(name, obj):

@@ -7,6 +7,7 @@ import pytest
 from act_sim_node.core.config import SimConfig
 from act_sim_node.core.demos import DemoRecorder, generate_demos, plan_attempt
 from act_sim_node.core.hdf5_io import read_episode
+from act_sim_node.core.provenance import cpu_identity
 
 
 @pytest.mark.parametrize("task", ["transfer_cube", "insertion"])
@@ -38,6 +39,7 @@ def test_generate_demos_layout_manifest_and_no_overwrite(tmp_path):
     assert manifest["attempts"] == manifest["kept"] + len(manifest["rejected"])
     on_disk = json.loads((out / "manifest.json").read_text())
     assert on_disk["content_hash"] == manifest["content_hash"]
+    assert on_disk["host"] == cpu_identity()     # the demos differ between kinds of CPU
     with h5py.File(out / "episode_0.hdf5", "r") as f:
         assert bool(f.attrs["sim"]) is True
         assert f["/observations/qpos"].shape == (400, 14)
@@ -67,3 +69,15 @@ def test_planted_choice_every_attempt_succeeds_and_choice_is_stored(tmp_path):
     assert set(choices) == {0, 1}
     with h5py.File(tmp_path / "planted" / "episode_0.hdf5", "r") as f:
         assert int(f.attrs["planted_choice"]) == choices[0]
+
+
+def test_cpu_identity_names_the_model_and_the_vector_flags_that_set_float_paths():
+    amx = "processor\t: 0\nmodel name\t: Xeon A\nflags\t\t: fpu fma avx2 avx512f amx_bf16 amx_tile\n"
+    epyc = "processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse4_2 avx fma avx2\n" \
+           "processor\t: 1\nmodel name\t: other\nflags\t\t: fpu avx512f\n"   # the first core counts
+    assert cpu_identity(amx) == {"model": "Xeon A", "native_bf16": True,
+                                 "vector_flags": ["fma", "avx2", "avx512f", "amx_bf16"]}
+    assert cpu_identity(epyc) == {"model": "AMD EPYC", "native_bf16": False,
+                                  "vector_flags": ["sse4_2", "avx", "fma", "avx2"]}
+    assert cpu_identity("") == {"model": None, "native_bf16": None, "vector_flags": []}
+    assert cpu_identity()["vector_flags"] or cpu_identity()["model"] is None   # this machine

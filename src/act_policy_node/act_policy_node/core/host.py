@@ -12,8 +12,9 @@ names both machines when a re-run differs from a bag recorded on another kind.
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
 from typing import Optional
+
+from act_sim_node.core.provenance import cpu_identity
 
 
 def host_cpu(cpuinfo: Optional[str] = None) -> dict:
@@ -23,20 +24,8 @@ def host_cpu(cpuinfo: Optional[str] = None) -> dict:
     ATEN_CPU_CAPABILITY)}. Imports torch."""
     import torch
 
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text()
-        except OSError:
-            cpuinfo = ""
-    model, flags = None, None
-    for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "model name" and model is None:
-            model = value.strip()
-        elif key.strip() == "flags" and flags is None:
-            flags = set(value.split())
-    native = None if flags is None else bool(flags & {"amx_bf16", "avx512_bf16"})
-    return {"model": model, "native_bf16": native,
+    cpu = cpu_identity(cpuinfo)
+    return {"model": cpu["model"], "native_bf16": cpu["native_bf16"],
             "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
 
 

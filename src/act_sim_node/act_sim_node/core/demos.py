@@ -27,7 +27,7 @@ from .config import SimConfig
 from .constants import N_JOINTS
 from .hdf5_io import write_episode
 from .poses import sample_initial_pose
-from .provenance import code_revision
+from .provenance import code_revision, cpu_identity
 from .rewards import MAX_REWARD, is_success
 from .scenes import STIFF_WELD_SOLIMP
 from .trajectory import WaypointTrajectory
@@ -212,6 +212,7 @@ def generate_demos(config: SimConfig, episodes: int, seed: int, out_dir, planted
             "episode_length_steps": config.episode_steps, "sim_config": config.to_dict(),
             "scene_patch": {"end_effector_weld": STIFF_WELD_SOLIMP},
             "mujoco_version": mujoco.__version__, "code_revision": code_revision(),
+            "host": cpu_identity(),
             "wall_time_s": round(time.time() - started, 1), "workers": workers,
             "episodes": kept, "rejected": rejected,
         }
