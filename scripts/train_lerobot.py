@@ -15,6 +15,13 @@ Our preset's fields map onto LeRobot's ACTConfig / TrainPipelineConfig as MAPPED
 ones LeRobot cannot match are listed in UNMATCHED (printed at start; docs/lerobot.md).
 `--set field=value` overrides preset fields (as `act-policy train --set`), e.g. for a smoke run.
 Exit 2 with one line for a bad dataset, preset or output folder.
+
+Same demonstrations as ours: a new run compares the export's source content hash
+(meta/act_harness.json, written by `act-sim export-lerobot`) with the training data of our zoo's
+runs of the same task (their sidecars' dataset_hash, under --zoo) and refuses (exit 2) when it is
+none of them, unless --allow-other-data: the scripted demos of one command differ between kinds
+of CPU (docs/evaluation.md, Determinism), and LeRobot trained on other demos than ours would
+mix the implementation with the data in the comparison.
 """
 from __future__ import annotations
 
@@ -72,6 +79,54 @@ def lerobot_args(cfg, variant: str, dataset: Path, out: Path, seed: int) -> list
     return args
 
 
+def zoo_training_data(zoo: Path, task: str) -> dict:
+    """{dataset content hash: [zoo run names trained on it]} over our zoo's checkpoint sidecars
+    (zoo/<name>/{best,final}.json) of `task`; unreadable sidecars are skipped."""
+    from zoo_readme import SELECTIONS, checkpoint_task
+
+    found: dict = {}
+    for sidecar in sorted(p for which in SELECTIONS for p in zoo.glob(f"*/{which}.json")):
+        try:
+            meta = json.loads(sidecar.read_text())
+            prov, reproduce = meta["provenance"], meta.get("export", {}).get("reproduce", [])
+            digest = prov["dataset_hash"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(digest, str) and checkpoint_task(prov, reproduce) == task:
+            names = found.setdefault(digest, [])
+            if sidecar.parent.name not in names:
+                names.append(sidecar.parent.name)
+    return found
+
+
+def check_same_data(dataset: Path, zoo: Path, allow_other: bool) -> str | None:
+    """None when the export's demonstrations are those our zoo's runs of its task trained on;
+    else a note to print. Raises ValueError (one line) when they are not and not `allow_other`."""
+    prov_path = dataset / "meta" / "act_harness.json"
+    try:
+        prov = json.loads(prov_path.read_text())
+        source_hash, task = prov["source_content_hash"], prov["task"]
+    except FileNotFoundError:
+        return (f"{dataset} has no meta/act_harness.json (not from `act-sim export-lerobot`): "
+                "which demonstrations it holds is unknown, so they are not compared with our zoo's")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{prov_path}: unreadable ({exc})") from None
+    zoo_data = zoo_training_data(zoo, task) if isinstance(task, str) else {}
+    if not zoo_data:
+        return f"our zoo ({zoo}) has no {task} runs to compare these demonstrations with"
+    if source_hash in zoo_data:
+        return None
+    host = prov.get("demos_host") if isinstance(prov.get("demos_host"), dict) else {}
+    theirs = ", ".join(f"{h[:12]} ({' '.join(names)})" for h, names in sorted(zoo_data.items()))
+    what = (f"{dataset} holds demonstrations with content hash {str(source_hash)[:12]} (made on "
+            f"{host.get('model') or 'an unrecorded CPU'}), our zoo's {task} runs trained on {theirs}")
+    if not allow_other:
+        raise ValueError(f"{what}: the two implementations would learn from different demos; make "
+                         "them on the kind of CPU that made the zoo's (docs/evaluation.md, "
+                         "Determinism), or pass --allow-other-data")
+    return f"{what}; training on them anyway (--allow-other-data)"
+
+
 def check_dataset(dataset: Path, cfg) -> None:
     info_path = dataset / "meta" / "info.json"
     if not info_path.is_file():
@@ -98,6 +153,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE")
     parser.add_argument("--lerobot-python", default=os.environ.get("ACT_LEROBOT_PYTHON", ""))
+    parser.add_argument("--zoo", default=str(ROOT / "zoo"),
+                        help="our zoo, whose training data the dataset must match (default: zoo/)")
+    parser.add_argument("--allow-other-data", action="store_true",
+                        help="train on demonstrations other than our zoo's (a note says so)")
     args = parser.parse_args(argv)
     from act_policy_node.core.config import load_config
 
@@ -124,6 +183,13 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     else:
+        try:
+            note = check_same_data(dataset, Path(args.zoo), args.allow_other_data)
+        except ValueError as exc:
+            print(f"train_lerobot: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
+        print(f"train_lerobot: note: {note}" if note else
+              "train_lerobot: the dataset's demonstrations are those our zoo trained on")
         cmd = lerobot_args(cfg, args.variant, dataset, out, args.seed)
         print("train_lerobot: settings LeRobot cannot match (docs/lerobot.md):")
         for field, why in UNMATCHED.items():

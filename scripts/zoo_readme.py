@@ -31,7 +31,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 SELECTIONS = ("best", "final")   # the stems act-policy export writes into zoo/<name>/
 
 
-def _task(prov: dict, reproduce: list) -> str | None:
+def checkpoint_task(prov: dict, reproduce: list) -> str | None:
     """The task a checkpoint was trained for: its provenance (recorded since issue 15), else
     the --task of the demonstrations command that reproduces it."""
     if prov.get("task"):
@@ -62,7 +62,7 @@ def rows(zoo: pathlib.Path) -> list[dict]:
         reproduce = export.get("reproduce", [])
         out.append({
             "name": sidecar.parent.name, "selection": stem.name, "variant": meta["variant"],
-            "task": _task(prov, reproduce), "seed": prov.get("seed"),
+            "task": checkpoint_task(prov, reproduce), "seed": prov.get("seed"),
             "best_step": prov.get("step"), "steps": cfg.get("steps"),
             "val_l1": val.get("l1"), "val_kl": val.get("kl"),
             "parameters": meta.get("parameters"),

@@ -27,10 +27,24 @@ TINY = ["image_height_px=12", "image_width_px=16", "camera_names=[top,angle]", "
         "num_workers=0"]
 
 
-def train(tmp_path, dataset, steps):
+def fake_zoo(folder, dataset_hash, task="transfer_cube"):
+    """A zoo whose one run's sidecar says it trained on `dataset_hash` (what the trainer's
+    same-data check reads: provenance.dataset_hash, provenance.task)."""
+    (folder / "cpu_no_encoder_s0").mkdir(parents=True)
+    (folder / "cpu_no_encoder_s0/best.json").write_text(json.dumps(
+        {"provenance": {"dataset_hash": dataset_hash, "task": task}, "export": {"reproduce": []}}))
+    return folder
+
+
+def source_hash(dataset):
+    return json.loads((dataset / "meta/act_harness.json").read_text())["source_content_hash"]
+
+
+def train(tmp_path, dataset, steps, zoo=None, *extra):
+    zoo = zoo or fake_zoo(tmp_path / "zoo", source_hash(dataset))
     cmd = [sys.executable, str(ROOT / "scripts/train_lerobot.py"), "--dataset", str(dataset),
-           "--out", str(tmp_path / "run"), "--variant", "no_encoder", "--seed", "0",
-           *[a for s in TINY + [f"steps={steps}"] for a in ("--set", s)]]
+           "--out", str(tmp_path / "run"), "--variant", "no_encoder", "--seed", "0", "--zoo", str(zoo),
+           *extra, *[a for s in TINY + [f"steps={steps}"] for a in ("--set", s)]]
     env = dict(os.environ, HF_HOME=str(tmp_path / "hf"))
     return subprocess.run(cmd, capture_output=True, text=True, timeout=1200, env=env)
 
@@ -42,7 +56,8 @@ def test_lerobot_trainer_makes_a_checkpoint_our_node_serves(lerobot_export_run, 
     first = train(tmp_path, lerobot_export_run["dataset"], 2)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-3000:]
     assert "settings LeRobot cannot match" in first.stdout and "backbone_norm" in first.stdout
-    second = train(tmp_path, lerobot_export_run["dataset"], 3)
+    assert "demonstrations are those our zoo trained on" in first.stdout
+    second = train(tmp_path, lerobot_export_run["dataset"], 3, tmp_path / "zoo")
     assert second.returncode == 0, second.stdout[-2000:] + second.stderr[-3000:]
     assert "resuming" in second.stdout
     state = tmp_path / "run/checkpoints/last/training_state/training_step.json"
@@ -62,3 +77,25 @@ def test_lerobot_trainer_makes_a_checkpoint_our_node_serves(lerobot_export_run, 
     finally:
         os.killpg(node.pid, signal.SIGINT)
         node.wait(timeout=30)
+
+
+def test_other_demonstrations_than_the_zoos_are_refused_unless_allowed(lerobot_export_run, tmp_path):
+    dataset = lerobot_export_run["dataset"]
+    assert lerobot_export_run["proc"].returncode == 0
+    zoo = fake_zoo(tmp_path / "zoo", "f" * 64)
+    out = train(tmp_path, dataset, 2, zoo)
+    assert out.returncode == 2 and out.stderr.strip().count("\n") == 0, out.stdout + out.stderr
+    assert source_hash(dataset)[:12] in out.stderr and "f" * 12 in out.stderr
+    assert "Test CPU" in out.stderr and "--allow-other-data" in out.stderr, out.stderr
+    assert not (tmp_path / "run").exists()           # LeRobot never started
+    sys.path.insert(0, str(ROOT / "scripts"))
+    import train_lerobot
+
+    note = train_lerobot.check_same_data(dataset, zoo, allow_other=True)
+    assert "training on them anyway" in note
+    # another task's runs do not count; a dataset without our provenance file is named as such
+    other = fake_zoo(tmp_path / "zoo_insertion", source_hash(dataset), task="insertion")
+    assert "has no transfer_cube runs" in train_lerobot.check_same_data(dataset, other, allow_other=False)
+    bare = tmp_path / "bare"
+    (bare / "meta").mkdir(parents=True)
+    assert "no meta/act_harness.json" in train_lerobot.check_same_data(bare, zoo, allow_other=False)

@@ -3,6 +3,7 @@ two short episodes of our HDF5 format (two cameras, small images) are exported w
 writer, read back with LeRobot's LeRobotDataset, and every frame, state, action, index,
 timestamp (50 fps) and the task compared; a non-empty output folder and a missing LeRobot
 are refused with one line, exit 2, nothing written."""
+import hashlib
 import json
 import os
 import subprocess
@@ -25,8 +26,14 @@ needs_lerobot = pytest.mark.skipif(
 LENGTHS, H, W, CAMERAS = (6, 9), 12, 16, ("top", "angle")  # cameras our scenes have
 
 
+#: what make_demos' manifest says about where its frames came from (meta/act_harness.json must
+#: carry it over)
+DEMOS_HOST = {"model": "Test CPU", "native_bf16": False, "vector_flags": ["avx2"]}
+
+
 def make_demos(folder: Path) -> list:
-    """Two episodes in our HDF5 layout (+ manifest): random qpos/action, random frames."""
+    """Two episodes in our HDF5 layout (+ manifest, with the content hash act-sim demos
+    computes and DEMOS_HOST): random qpos/action, random frames."""
     folder.mkdir()
     rng = np.random.default_rng(3)
     episodes, entries = [], []
@@ -37,8 +44,10 @@ def make_demos(folder: Path) -> list:
                                ep["images"], ep["action"], {"task": "transfer_cube", "episode_index": i})
         entries.append({"file": f"episode_{i}.hdf5", "content_hash": digest})
         episodes.append(ep)
+    content = hashlib.sha256("".join(e["content_hash"] for e in entries).encode()).hexdigest()
     (folder / "manifest.json").write_text(json.dumps({"format": "act-hdf5/1", "task": "transfer_cube",
-                                                      "episodes": entries}))
+                                                      "seed": 7, "host": DEMOS_HOST, "episodes": entries,
+                                                      "content_hash": content}))
     return episodes
 
 
@@ -75,6 +84,12 @@ def test_round_trip_through_lerobot_reader_matches_every_frame(lerobot_export_ru
     np.testing.assert_array_equal(got["action"], np.concatenate([e["action"] for e in episodes]).astype(np.float32))
     for cam in CAMERAS:
         np.testing.assert_array_equal(got[f"image_{cam}"], np.concatenate([e["images"][cam] for e in episodes]))
+    # which demonstrations these are, for the trainer's same-data check (LeRobot ignores the file)
+    prov = json.loads((lerobot_export_run["dataset"] / "meta/act_harness.json").read_text())
+    source = json.loads((lerobot_export_run["dataset"].parent / "demos/manifest.json").read_text())
+    assert prov["format"] == "act-lerobot-export/1" and prov["task"] == "transfer_cube"
+    assert prov["source_content_hash"] == source["content_hash"] and prov["seed"] == 7
+    assert prov["demos_host"] == DEMOS_HOST and prov["source"].endswith("demos")
 
 
 def test_refusals_are_one_line_exit_2_and_write_nothing(tmp_path):

@@ -14,7 +14,10 @@ episode and `finalize`. What the dataset holds, per frame t of episode e:
     action                      (14,) float32  action[t]
     task                        the task's name, e.g. "transfer_cube"
 
-at 50 fps (the control period, 0.02 s). The output folder is written as a locked partial
+at 50 fps (the control period, 0.02 s), and `meta/act_harness.json` (PROVENANCE_NAME) says
+which demonstrations they are: the source folder, its manifest's content hash, task, seed,
+sim config, code revision and CPU (scripts/train_lerobot.py compares that hash with the one
+our zoo trained on). The output folder is written as a locked partial
 folder beside `out_dir` and renamed into place when LeRobot has finalized it; an existing,
 non-empty `out_dir` is refused before anything is read.
 """
@@ -32,12 +35,15 @@ import h5py
 import numpy as np
 
 from .constants import CONTROL_PERIOD_S, JOINT_NAMES, N_JOINTS
+from .provenance import code_revision
 from .staging import StagingFolder, remove_stale_partials
 
 FPS = int(round(1.0 / CONTROL_PERIOD_S))
 WRITER = pathlib.Path(__file__).with_name("lerobot_writer.py")
 LEROBOT_PYTHON_ENV = "ACT_LEROBOT_PYTHON"
 _INNER = "lerobot"  # LeRobot creates its root itself: inside the partial folder, moved up after
+PROVENANCE_NAME = "meta/act_harness.json"
+PROVENANCE_FORMAT = "act-lerobot-export/1"
 
 
 class ExportError(ValueError):
@@ -75,6 +81,21 @@ def _episode_files(data_dir: pathlib.Path) -> tuple:
         if f.parent != data_dir or not f.is_file():
             raise ExportError(f"{manifest_path}: episode file {f.name} is missing or outside the folder")
     return {**manifest, "task": task}, files
+
+
+def export_provenance(data_dir: pathlib.Path, manifest: dict) -> dict:
+    """What `meta/act_harness.json` holds: where the frames came from, as the source manifest
+    states it (a claim of that file, copied only where it has the expected type; None else)."""
+    def claimed(key, kind):
+        value = manifest.get(key)
+        return value if isinstance(value, kind) and not isinstance(value, bool) else None
+
+    return {"format": PROVENANCE_FORMAT, "source": str(data_dir.resolve()),
+            "source_content_hash": claimed("content_hash", str), "task": manifest["task"],
+            "seed": claimed("seed", int), "sim_config": claimed("sim_config", dict),
+            "mujoco_version": claimed("mujoco_version", str),
+            "demos_code_revision": claimed("code_revision", str), "demos_host": claimed("host", dict),
+            "export_code_revision": code_revision()}
 
 
 def read_demo_episode(path: pathlib.Path) -> Dict[str, np.ndarray]:
@@ -206,6 +227,8 @@ def export_lerobot(data_dir, out_dir, python: Optional[str] = None, repo_id: Opt
         for entry in inner.iterdir():
             os.replace(entry, staging.path / entry.name)
         inner.rmdir()
+        (staging.path / PROVENANCE_NAME).write_text(
+            json.dumps(export_provenance(data_dir, manifest), indent=2) + "\n")
         staging.commit()
     return {"episodes": len(files), "frames": frames, "fps": FPS, "cameras": cameras,
             "image_hw": [int(height), int(width)], "task": manifest["task"],
