@@ -111,6 +111,9 @@ def check_same_data(dataset: Path, zoo: Path, allow_other: bool) -> str | None:
                 "which demonstrations it holds is unknown, so they are not compared with our zoo's")
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{prov_path}: unreadable ({exc})") from None
+    if not isinstance(source_hash, str):
+        return (f"{prov_path} names no content hash of its source demonstrations, so they are not "
+                "compared with our zoo's")
     zoo_data = zoo_training_data(zoo, task) if isinstance(task, str) else {}
     if not zoo_data:
         return f"our zoo ({zoo}) has no {task} runs to compare these demonstrations with"
@@ -118,7 +121,7 @@ def check_same_data(dataset: Path, zoo: Path, allow_other: bool) -> str | None:
         return None
     host = prov.get("demos_host") if isinstance(prov.get("demos_host"), dict) else {}
     theirs = ", ".join(f"{h[:12]} ({' '.join(names)})" for h, names in sorted(zoo_data.items()))
-    what = (f"{dataset} holds demonstrations with content hash {str(source_hash)[:12]} (made on "
+    what = (f"{dataset} holds demonstrations with content hash {source_hash[:12]} (made on "
             f"{host.get('model') or 'an unrecorded CPU'}), our zoo's {task} runs trained on {theirs}")
     if not allow_other:
         raise ValueError(f"{what}: the two implementations would learn from different demos; make "

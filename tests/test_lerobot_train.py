@@ -99,3 +99,5 @@ def test_other_demonstrations_than_the_zoos_are_refused_unless_allowed(lerobot_e
     bare = tmp_path / "bare"
     (bare / "meta").mkdir(parents=True)
     assert "no meta/act_harness.json" in train_lerobot.check_same_data(bare, zoo, allow_other=False)
+    (bare / "meta/act_harness.json").write_text(json.dumps({"source_content_hash": None, "task": "transfer_cube"}))
+    assert "names no content hash" in train_lerobot.check_same_data(bare, zoo, allow_other=False)
