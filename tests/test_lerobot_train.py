@@ -101,3 +101,7 @@ def test_other_demonstrations_than_the_zoos_are_refused_unless_allowed(lerobot_e
     assert "no meta/act_harness.json" in train_lerobot.check_same_data(bare, zoo, allow_other=False)
     (bare / "meta/act_harness.json").write_text(json.dumps({"source_content_hash": None, "task": "transfer_cube"}))
     assert "names no content hash" in train_lerobot.check_same_data(bare, zoo, allow_other=False)
+    for forged in ("{", "[1]", '{"task": "transfer_cube"}'):    # truncated, not a mapping, no hash key
+        (bare / "meta/act_harness.json").write_text(forged)
+        with pytest.raises(ValueError, match="act_harness.json: unreadable"):
+            train_lerobot.check_same_data(bare, zoo, allow_other=False)

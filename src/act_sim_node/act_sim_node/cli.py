@@ -51,8 +51,10 @@ def _print_dataset_summary(folder: pathlib.Path) -> None:
           f"content hash {manifest['content_hash'][:16]}")
     host = manifest.get("host")
     if isinstance(host, dict):   # recorded since the demos were found to differ across CPU kinds
-        print(f"  made on {host.get('model') or 'an unnamed CPU'} "
-              f"({' '.join(host.get('vector_flags') or []) or 'flags unknown'})")
+        model, flags = host.get("model"), host.get("vector_flags")
+        flags = flags if isinstance(flags, list) and all(isinstance(f, str) for f in flags) else []
+        print(f"  made on {model[:80] if isinstance(model, str) and model else 'an unnamed CPU'} "
+              f"({' '.join(flags)[:200] or 'flags unknown'})")
     if files:
         with h5py.File(files[0], "r") as f:
             def show(name, obj):

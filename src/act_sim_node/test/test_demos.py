@@ -81,3 +81,19 @@ def test_cpu_identity_names_the_model_and_the_vector_flags_that_set_float_paths(
                                   "vector_flags": ["sse4_2", "avx", "fma", "avx2"]}
     assert cpu_identity("") == {"model": None, "native_bf16": None, "vector_flags": []}
     assert cpu_identity()["vector_flags"] or cpu_identity()["model"] is None   # this machine
+
+
+def test_inspect_prints_the_recorded_cpu_and_survives_a_forged_one(tmp_path, capsys):
+    from act_sim_node.cli import main
+
+    cfg = SimConfig(task="transfer_cube", cameras=[], episode_length_steps=400)
+    out = tmp_path / "ds"
+    generate_demos(cfg, episodes=1, seed=5, out_dir=out, workers=1, progress=False)
+    assert main(["inspect", str(out)]) == 0
+    assert f"made on {cpu_identity()['model'] or 'an unnamed CPU'}" in capsys.readouterr().out
+    manifest = json.loads((out / "manifest.json").read_text())
+    for forged in ({"model": ["x"], "vector_flags": [1, 2]}, {"model": "y" * 10000, "vector_flags": "avx2"}):
+        (out / "manifest.json").write_text(json.dumps({**manifest, "host": forged}))
+        assert main(["inspect", str(out)]) == 0
+        line = next(x for x in capsys.readouterr().out.splitlines() if "made on" in x)
+        assert "flags unknown" in line and len(line) < 200
