@@ -70,7 +70,11 @@ def _cmd_inspect(args) -> int:
     folder = pathlib.Path(args.dataset)
     if not (folder / "manifest.json").is_file():
         raise FileNotFoundError(f"{folder}: no manifest.json (not a dataset made by act-sim demos)")
-    _print_dataset_summary(folder)
+    try:
+        _print_dataset_summary(folder)
+    except (KeyError, TypeError, AttributeError, IndexError) as exc:   # a manifest of another shape
+        raise ValueError(f"{folder / 'manifest.json'}: not an act-sim demos manifest "
+                         f"({type(exc).__name__}: {str(exc)[:80]})") from None
     return 0
 
 

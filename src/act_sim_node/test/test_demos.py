@@ -97,3 +97,9 @@ def test_inspect_prints_the_recorded_cpu_and_survives_a_forged_one(tmp_path, cap
         assert main(["inspect", str(out)]) == 0
         line = next(x for x in capsys.readouterr().out.splitlines() if "made on" in x)
         assert "flags unknown" in line and len(line) < 200
+    # a manifest of another shape is one line, exit 2
+    for forged in ({**manifest, "content_hash": 5}, {**manifest, "episodes": [7]}, [1, 2]):
+        (out / "manifest.json").write_text(json.dumps(forged))
+        assert main(["inspect", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "not an act-sim demos manifest" in err and err.strip().count("\n") == 0, err
