@@ -70,7 +70,7 @@ class EpisodeRecorder(Node):
         self.subscriptions_by_topic = {}
         self.last_activity = time.monotonic()
         #: Dropped messages per kind ("malformed /reward", "foreign episode", ...).
-        self.drops = DropLog(self.get_logger().warn, "recorder ignored")
+        self.drops = DropLog(self.get_logger(), "recorder ignored", severity="warning")
         #: Per-step timing, kept only when ACT_TIMING_DIR is set (scripts/bench_eval.py).
         self.timing = process_timing("runner")
         self._sub("joint_states", JointState, "sensor_msgs/msg/JointState", _JOINT_STATE)

@@ -76,9 +76,9 @@ class LockstepController(Node):
         self._episode: Optional[int] = None   # ... in the followed episode
         self._progress_at = time.monotonic()  # last message accepted or observation answered
         #: Dropped messages per kind ("malformed reward", "foreign episode", ...).
-        self.drops = DropLog(self.get_logger().error, "ignored")
+        self.drops = DropLog(self.get_logger(), "ignored", severity="error")
         #: Failures of compute_command / reset_episode ("policy failed").
-        self.failures = DropLog(self.get_logger().error, "episode step unanswered:")
+        self.failures = DropLog(self.get_logger(), "episode step unanswered:", severity="error")
         #: How many resyncs to an observation kept aside happened (each is logged).
         self.resyncs = 0
         self.want_sim_state = want_sim_state

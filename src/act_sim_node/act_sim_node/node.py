@@ -80,8 +80,8 @@ class SimNode(Node):
             self.sim.render = self._timed(self.sim.render)
         #: Rejected commands per kind ("unparsable key", "not awaited", "finished", "names",
         #: "positions", "internal"), logged as errors; stale ones (an earlier step) as warnings.
-        self.rejections = DropLog(self.get_logger().error, "command rejected:")
-        self.stale_commands = DropLog(self.get_logger().warn, "command ignored:")
+        self.rejections = DropLog(self.get_logger(), "command rejected:", severity="error")
+        self.stale_commands = DropLog(self.get_logger(), "command ignored:", severity="warning")
         self.pub_joint_states = self.create_publisher(JointState, "joint_states", OBSERVATION_QOS)
         self.pub_images = {cam: self.create_publisher(Image, f"camera/{cam}/image_raw", OBSERVATION_QOS)
                            for cam in self.config.cameras}

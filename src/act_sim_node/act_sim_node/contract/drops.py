@@ -2,7 +2,16 @@
 first drop of each kind and again at every power of ten (10, 100, ...), each with the count.
 
 A flood of 100,000 bad messages thus costs 6 log lines, not 100,000, and the counts stay
-exact. Pure Python: the node passes its logger's method.
+exact. Pure Python: the node passes its logger (`node.get_logger()`) and a severity name.
+
+Why a logger and a severity name, not a logger method: rclpy's `RcutilsLogger` keeps state per
+call site - the (function, file, line, bytecode offset) of the first frame outside rclpy - in
+the logger object, and raises `ValueError: Logger severity cannot be changed between calls.`
+when one call site logs at a second severity. A node's `get_logger()` is one object, so two
+DropLogs of one node that logged from the same line here at two severities (the sim: errors for
+rejected commands, warnings for stale ones) raised in the callback of whichever logged second,
+and `contract.spin.guard`, logging that drop from the same line, raised again and ended the
+node. Each severity therefore logs from a line of its own (`_EMIT`), whatever the DropLog.
 """
 from __future__ import annotations
 
@@ -16,16 +25,53 @@ def _is_power_of_ten(n: int) -> bool:
     return n == 1
 
 
+# One function, and so one call site, per severity: see the module docstring. Do not merge
+# them into one `getattr(logger, severity)(line)`.
+def _emit_debug(logger, line: str) -> None:
+    logger.debug(line)
+
+
+def _emit_info(logger, line: str) -> None:
+    logger.info(line)
+
+
+def _emit_warning(logger, line: str) -> None:
+    logger.warning(line)
+
+
+def _emit_error(logger, line: str) -> None:
+    logger.error(line)
+
+
+def _emit_fatal(logger, line: str) -> None:
+    logger.fatal(line)
+
+
+#: The severities a DropLog logs at (the logger's method of that name is called).
+_EMIT: Dict[str, Callable[[object, str], None]] = {
+    "debug": _emit_debug, "info": _emit_info, "warning": _emit_warning, "error": _emit_error,
+    "fatal": _emit_fatal}
+SEVERITIES = tuple(_EMIT)
+
+
 class DropLog:
-    """Counts drops per kind; `log(line)` is called for the 1st, 10th, 100th, ... of each kind.
+    """Counts drops per kind; logs a line at `severity` for the 1st, 10th, 100th, ... of each kind.
 
     Args:
-        log: e.g. `node.get_logger().warn`.
+        logger: e.g. `node.get_logger()`; anything with a method named `severity` that takes
+            the line (a `logging.Logger` too). Several DropLogs may share it, at any severities.
         what: the word the log line starts with, e.g. "dropped" or "command rejected".
+        severity: one of SEVERITIES ("debug", "info", "warning", "error", "fatal").
     """
 
-    def __init__(self, log: Callable[[str], object], what: str = "dropped"):
-        self._log, self._what = log, what
+    def __init__(self, logger, what: str = "dropped", *, severity: str):
+        if severity not in _EMIT:
+            raise ValueError(f"DropLog severity {severity!r}: want one of {', '.join(SEVERITIES)}")
+        if not callable(getattr(logger, severity, None)):
+            raise TypeError(f"DropLog needs a logger with a {severity}() method (e.g. node.get_logger()), "
+                            f"got {type(logger).__name__}")
+        self._logger, self._what, self.severity = logger, what, severity
+        self._emit = _EMIT[severity]
         self.counts: Dict[str, int] = collections.Counter()
 
     def drop(self, kind: str, detail: str = "") -> None:
@@ -35,8 +81,8 @@ class DropLog:
         n = self.counts[kind]
         if _is_power_of_ten(n):
             detail = detail if len(detail) <= 300 else detail[:300] + "..."
-            self._log(f"{self._what} {kind}{': ' + detail if detail else ''} "
-                      f"[{kind}: {n} so far; logged at 1, 10, 100, ...]")
+            self._emit(self._logger, f"{self._what} {kind}{': ' + detail if detail else ''} "
+                                     f"[{kind}: {n} so far; logged at 1, 10, 100, ...]")
 
     @property
     def total(self) -> int:
