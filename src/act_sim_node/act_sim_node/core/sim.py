@@ -15,6 +15,7 @@ import numpy as np
 
 from . import constants as C
 from .config import SimConfig
+from .fixed_order import normalized
 from .poses import validate_initial_pose
 from .render import CameraRenderer
 from .rewards import contact_pairs
@@ -235,9 +236,9 @@ class AlohaEESim(_AlohaScene):
 
     def _apply(self, command: np.ndarray) -> None:
         self.data.mocap_pos[0] = command[0:3]
-        self.data.mocap_quat[0] = command[3:7] / np.linalg.norm(command[3:7])
+        self.data.mocap_quat[0] = normalized(command[3:7])
         self.data.mocap_pos[1] = command[8:11]
-        self.data.mocap_quat[1] = command[11:15] / np.linalg.norm(command[11:15])
+        self.data.mocap_quat[1] = normalized(command[11:15])
         left_finger = C.unnormalize_gripper_position(command[7])
         right_finger = C.unnormalize_gripper_position(command[15])
         self.data.ctrl[:4] = [left_finger, -left_finger, right_finger, -right_finger]
