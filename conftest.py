@@ -16,6 +16,11 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 try:
+    # The test process runs policies under the profile the harness's nodes use by default
+    # (portable, or $ACT_NUMERICS): in-process rollouts and audits equal the nodes' bit for bit.
+    from act_policy_node.core import numerics
+
+    numerics.apply(numerics.requested_profile())
     import torch  # noqa: F401
     import torchvision  # noqa: F401
 except ImportError:  # the sim-only tests do not need them

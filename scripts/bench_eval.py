@@ -42,7 +42,10 @@ import tempfile
 import time
 
 import numpy as np
-import torch  # before MuJoCo (docs/known_issues.md)
+from act_policy_node.core import numerics
+
+numerics.apply(numerics.requested_profile())   # as the policy nodes: before torch loads
+import torch  # noqa: E402  # before MuJoCo (docs/known_issues.md)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFAULT_CHECKPOINT = ROOT / "zoo/cpu_encoder_s0/best"

@@ -22,7 +22,10 @@ import pathlib
 import re
 import sys
 
-import torch  # noqa: F401  (before MuJoCo/OSMesa: docs/known_issues.md)
+from act_policy_node.core import numerics
+
+numerics.apply(numerics.requested_profile())   # as the policy nodes: before torch loads
+import torch  # noqa: E402  # noqa: F401  (before MuJoCo/OSMesa: docs/known_issues.md)
 
 STEP_STEM = re.compile(r"^step_(\d{6,})$")
 

@@ -14,6 +14,8 @@ import subprocess
 import sys
 import time
 
+import re
+
 import pytest
 
 from act_eval_orchestrator import cli
@@ -82,11 +84,11 @@ def rewrite_bag(folder: pathlib.Path, edit, also_from=None) -> None:
     staging.parent.rmdir()
 
 
-def change_command(folder, step=10):
+def change_command(folder, step=10, delta=1e-6):
     def edit(topic, msg):
         if topic == "/joint_command" and step_of(msg) == step:
             msg.position = msg.position.copy()   # deserialized arrays are read-only views
-            msg.position[0] += 1e-6   # rad: far below anything a viewer would notice
+            msg.position[0] += delta   # rad: 1e-6 is far below anything a viewer would notice
             return "changed"
         return "keep"
     rewrite_bag(folder, edit)
@@ -124,6 +126,12 @@ def kinds_of(report, bag=None):
 
 
 def test_audit_passes_on_a_fresh_recording(recorded, capsys):
+    from act_policy_node.core import numerics
+
+    act = json.loads((recorded / "act/seed0/pose0/episode.json").read_text())
+    assert act["numerics"] == numerics.probe("portable") and act["numerics"]["torch_cpu_capability"] == "AVX2"
+    assert "numerics" not in json.loads((recorded / "scripted/seed0/pose0/episode.json").read_text())
+    assert json.loads((recorded / "experiment.json").read_text())["numerics_kernels"] == act["numerics"]
     report = audit_experiment(recorded, repolicy=True)
     assert report.problems == []
     assert report.summary["bags"] == 4 and report.summary["passed"] == 4
@@ -168,7 +176,7 @@ def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     copy = tampered_copy(recorded, tmp_path)
     change_command(copy / "act/seed0/pose0", step=10)
     change_command(copy / "scripted/seed0/pose1", step=20)
-    report = audit_experiment(copy, repolicy=True)
+    report = audit_experiment(copy, repolicy=True, tolerance=0.0)     # bit for bit
     by_bag = {(p.bag, p.kind): p.message for p in report.problems}
     assert set(by_bag) == {("act/seed0/pose0", "resim"), ("act/seed0/pose0", "repolicy"),
                            ("scripted/seed0/pose1", "resim"), ("scripted/seed0/pose1", "repolicy")}
@@ -177,6 +185,70 @@ def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     assert by_bag[("scripted/seed0/pose1", "repolicy")].startswith("step 20:")
     # recorded here: the messages name no machine
     assert not any("recorded on" in m for m in by_bag.values()), by_bag
+    # At the default tolerance a 1e-6 rad edit is rounding to the re-policy; the physics, bit for
+    # bit, still fails it. A 0.01 rad edit (a forgery of the size the margins were measured for)
+    # fails the re-policy too.
+    report = audit_experiment(copy, repolicy=True)
+    assert {(p.bag, p.kind) for p in report.problems} == {("act/seed0/pose0", "resim"),
+                                                          ("scripted/seed0/pose1", "resim")}
+    assert report.summary["repolicy_within_tolerance"] == 2
+    assert 0 < report.summary["largest_within_tolerance"] <= 2e-6
+    change_command(copy / "act/seed0/pose1", step=12, delta=0.01)
+    report = audit_experiment(copy, repolicy=True)
+    by_bag = {(p.bag, p.kind): p.message for p in report.problems}
+    assert by_bag[("act/seed0/pose1", "repolicy")].startswith("step 12: recorded command differs"), by_bag
+    assert "tolerance 1e-05" in by_bag[("act/seed0/pose1", "repolicy")]
+    assert report.summary["repolicy_differs"] == 1
+
+
+def test_a_recorded_profile_other_than_the_experiments_is_a_finding(recorded, tmp_path):
+    copy = tampered_copy(recorded, tmp_path)
+    folder = copy / "act/seed0/pose0"
+    kernels = json.loads((folder / "episode.json").read_text())["numerics"]
+    patch_record(folder, numerics=dict(kernels, profile="native"))
+    report = audit_experiment(copy)
+    assert [(p.bag, p.kind) for p in report.problems] == [("act/seed0/pose0", "experiment")]
+    assert "numerics: recorded native, the experiment's is portable" in report.problems[0].message
+
+
+def test_the_tolerance_is_checked_and_the_verdicts_are_counted(recorded, capsys):
+    from act_eval_orchestrator.core.audit import MAX_TOLERANCE
+
+    for bad in (-1e-9, float("nan"), MAX_TOLERANCE, 1.0):
+        with pytest.raises(ValueError, match="--tolerance"):
+            audit_experiment(recorded, repolicy=True, tolerance=bad)
+        assert cli.main(["audit", str(recorded), "--repolicy", f"--tolerance={bad}"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "act-eval audit: error: --tolerance" in err
+    report = audit_experiment(recorded, repolicy=True, tolerance=0.0)
+    s = report.summary
+    assert s["repolicy_identical"] == 4 and s["repolicy_within_tolerance"] == s["repolicy_differs"] == 0
+    assert s["command_differences"] == {bag: 0.0 for bag in ("act/seed0/pose0", "act/seed0/pose1",
+                                                             "scripted/seed0/pose0", "scripted/seed0/pose1")}
+    assert cli.main(["audit", str(recorded), "--repolicy", "--quiet"]) == 0
+    assert "4 bag(s) identical, 0 within tolerance, 0 differ" in capsys.readouterr().out
+
+
+def test_other_kernels_are_rounding_within_the_tolerance(recorded):
+    """The bags were recorded under the portable profile (the default); auditing them under
+    this machine's native kernels (in a fresh process: kernels are chosen when torch loads)
+    emulates an auditor on another kind of CPU. The ACT bags then pass as identical or within
+    the tolerance; bit for bit (--tolerance 0) they fail exactly when some differ."""
+    env = dict(os.environ)
+    done = subprocess.run([sys.executable, "-m", "act_eval_orchestrator.cli", "audit", str(recorded),
+                           "--repolicy", "--numerics", "native", "--quiet"], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    line = next(x for x in done.stdout.splitlines() if x.startswith("repolicy (numerics native"))
+    identical, within = (int(x) for x in
+                         re.search(r"(\d+) bag\(s\) identical, (\d+) within", line).groups())
+    assert identical + within == 4, line
+    strict = subprocess.run([sys.executable, "-m", "act_eval_orchestrator.cli", "audit", str(recorded),
+                             "--repolicy", "--numerics", "native", "--tolerance", "0", "--quiet"], env=env,
+                            capture_output=True, text=True, timeout=600)
+    assert strict.returncode == (1 if within else 0), strict.stdout
+    if within:
+        assert "numerics portable recorded, native here" in strict.stdout
 
 
 def test_a_difference_on_a_bag_from_another_kind_of_cpu_names_both(recorded, tmp_path):
@@ -197,7 +269,7 @@ def test_a_difference_on_a_bag_from_another_kind_of_cpu_names_both(recorded, tmp
     path.write_text(json.dumps(record, indent=1, sort_keys=True))
     rewrite_bag(copy / "scripted/seed0/pose1", lambda topic, msg: "keep")
     change_command(copy / "scripted/seed0/pose1", step=20)
-    report = audit_experiment(copy, repolicy=True)
+    report = audit_experiment(copy, repolicy=True, tolerance=0.0)
     by_bag = {(p.bag, p.kind): p.message for p in report.problems}
     assert set(by_bag) == {("act/seed0/pose0", "resim"), ("act/seed0/pose0", "repolicy"),
                            ("scripted/seed0/pose1", "resim"), ("scripted/seed0/pose1", "repolicy")}
@@ -224,7 +296,7 @@ def change_experiment(exp_dir: pathlib.Path, **changes) -> str:
     path = exp_dir / "experiment.json"
     values = {k: v for k, v in json.loads(path.read_text()).items() if k != "experiment_hash"}
     values.update(changes)
-    new_hash = experiment_hash(ExperimentConfig(**values))
+    new_hash = experiment_hash(ExperimentConfig.from_record(values))
     path.write_text(json.dumps({"experiment_hash": new_hash, **values}, indent=1, sort_keys=True) + "\n")
     return new_hash
 

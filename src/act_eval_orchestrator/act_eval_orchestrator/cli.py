@@ -71,10 +71,16 @@ def _cmd_conditions(args) -> int:
 def _cmd_audit(args) -> int:
     from tqdm import tqdm
 
-    from .core.audit import audit_experiment, episode_folders
+    from act_policy_node.core import numerics
+
+    from .core.audit import DEFAULT_TOLERANCE, audit_experiment, check_tolerance, episode_folders
     from .core.experiment_record import load_experiment_record
 
-    load_experiment_record(pathlib.Path(args.dir))   # a folder that is none: its one line, no bar
+    _, cfg = load_experiment_record(pathlib.Path(args.dir))   # a folder that is none: its one line, no bar
+    tolerance = check_tolerance(DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance)
+    # The re-policy runs under the experiment's profile unless told otherwise; chosen before
+    # the policy core loads torch.
+    profile = numerics.apply(args.numerics or cfg.numerics)
     printed = set()
     # A bar over the bags on stderr (a 300-bag audit re-simulates for 15+ minutes); the
     # problems and the summary go to stdout as before.
@@ -93,7 +99,8 @@ def _cmd_audit(args) -> int:
         bar.update(1)
 
     try:
-        report = audit_experiment(args.dir, repolicy=args.repolicy, seeds=args.seed, progress=after_bag)
+        report = audit_experiment(args.dir, repolicy=args.repolicy, seeds=args.seed, progress=after_bag,
+                                  tolerance=tolerance)
     finally:
         bar.close()
     for problem in report.problems:   # experiment-level findings: grid, duplicates, hash
@@ -104,6 +111,12 @@ def _cmd_audit(args) -> int:
     if s.get("dirty"):
         print(f"note: {s['dirty']} bag(s) were recorded from a checkout with uncommitted changes "
               f"(code_revision <sha>-dirty)")
+    if args.repolicy and s["command_differences"]:
+        largest = s["largest_within_tolerance"]
+        print(f"repolicy (numerics {profile}, tolerance {tolerance:g}): {s['repolicy_identical']} bag(s) "
+              f"identical, {s['repolicy_within_tolerance']} within tolerance"
+              + (f" (largest |difference| {largest:.3g})" if largest is not None else "")
+              + f", {s['repolicy_differs']} differ")
     print(f"audit {s['experiment']}: {'PASS' if not report.problems else 'FAIL'}: {s['passed']} of "
           f"{s['bags']} bag(s) pass, {s['missing']} of {s['grid']} grid episode(s) missing, "
           f"{s['resimulated']} re-simulated" + (f", {s['repolicy_checked']} re-policied" if args.repolicy else "")
@@ -205,7 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
     audit.add_argument("--repolicy", action="store_true",
                        help="also re-run the experiment's policy of each bag's arm and seed in "
                             "closed loop on the re-simulated observations and check every "
-                            "command bit for bit (any record_images mode)")
+                            "command (any record_images mode)")
+    audit.add_argument("--tolerance", type=float, default=None, metavar="RAD",
+                       help="largest |command difference| of a re-policy that counts as float32 "
+                            "rounding (default 1e-5; 0 = bit for bit; docs/evaluation.md, Determinism)")
+    audit.add_argument("--numerics", choices=("portable", "native"), default=None,
+                       help="float32 kernels of the re-policy (default: the experiment's numerics)")
     audit.add_argument("--seed", action="append", type=int, default=None,
                        help="require the grid of these training seeds only (repeatable; "
                             "for an experiment run seed by seed)")

@@ -18,6 +18,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import rclpy
 
+from act_policy_node.core import numerics
 from act_policy_node.core.host import this_host
 from act_sim_node.core.config import load_sim_config
 from act_sim_node.core.provenance import code_revision
@@ -169,10 +170,14 @@ class NodeManager:
             arm = self.arms[arm_name]
             kind = policy_kind(arm.policy)
             params = kind.node_params(arm, seed, self.cfg.task, self.steps)
+            env = self.env
             if kind.reads_images and self.cfg.image_period_steps != 1:
                 params["image_period_steps"] = self.cfg.image_period_steps
+            if kind.needs_checkpoint:     # a torch policy: its kernels are the experiment's profile
+                params["numerics"] = self.cfg.numerics
+                env = numerics.environment(self.cfg.numerics, self.env)
             self.policy = NodeProcess("act_policy_node", kind.executable, params,
-                                      self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", self.env,
+                                      self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", env,
                                       hold=self.hold)
             self.starts += 1
             self.fresh = True
@@ -228,7 +233,8 @@ def episode_record(cfg, suite, cell: Episode, steps: int, data: dict, sim_cfg, e
         record_every_k=cfg.record_every_k,
         frame_sha256={cam: [hashes.get(k) for k in range(steps + 1)]
                       for cam, hashes in data["frame_sha256"].items()},
-        sim_config=sim_cfg.to_dict(), host=this_host())
+        sim_config=sim_cfg.to_dict(), host=this_host(),
+        **({"numerics": numerics.probe(cfg.numerics)} if kind.needs_checkpoint else {}))
 
 
 def sim_settings(cfg):

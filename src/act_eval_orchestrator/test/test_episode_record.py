@@ -20,6 +20,10 @@ STEPS = 3
 SUITE = str(REPO_ROOT / "config/poses/transfer_cube_50.yaml")
 
 
+NUMERICS = {"profile": "portable", "torch": "2.14.1", "torch_cpu_capability": "AVX2",
+            "onednn_isa": "Intel AVX2", "mkl_cnr": "COMPATIBLE,STRICT"}
+
+
 def fields(**changes):
     """The fields of a valid 3-step scripted episode of pose 0 (as the runner makes them)."""
     sim_config = load_sim_config(REPO_ROOT / "config/sim_cpu.yaml", {"task": "transfer_cube"}).to_dict()
@@ -33,7 +37,8 @@ def fields(**changes):
         success=False, stages_reached=[False] * 4, wall_time_s=0.5, sim_episode_id=1,
         record_images="every_k", record_every_k=20,
         frame_sha256={c: ["a" * 64] * (STEPS + 1) for c in sim_config["cameras"]}, sim_config=sim_config,
-        host={"model": "Hand CPU", "native_bf16": False, "torch_cpu_capability": "AVX2"})
+        host={"model": "Hand CPU", "native_bf16": False, "torch_cpu_capability": "AVX2"},
+        numerics=dict(NUMERICS))
     values.update(changes)
     return values
 
@@ -50,11 +55,12 @@ def test_make_and_read_round_trip(tmp_path):
         er.make_episode_record(**fields(colour="red"))
 
 
-def test_a_record_from_before_host_existed_is_still_a_record(tmp_path):
-    values = {k: v for k, v in fields().items() if k != "host"}
+@pytest.mark.parametrize("key", ["host", "numerics"])
+def test_a_record_from_before_host_or_numerics_existed_is_still_a_record(tmp_path, key):
+    values = {k: v for k, v in fields().items() if k != key}
     record = er.with_bag(er.make_episode_record(**values), "pose0.mcap")
     er.write_episode_record(tmp_path, record)
-    assert er.read_episode_record(tmp_path) == record and "host" not in record
+    assert er.read_episode_record(tmp_path) == record and key not in record
 
 
 @pytest.mark.parametrize("changes, message", [
@@ -66,6 +72,10 @@ def test_a_record_from_before_host_existed_is_still_a_record(tmp_path):
      "host native_bf16 must be true or false"),
     ({"host": {"model": None, "native_bf16": None, "torch_cpu_capability": "x" * 33}},
      "host torch_cpu_capability must be"),
+    ({"numerics": "portable"}, "numerics must be a mapping of profile, torch"),
+    ({"numerics": {**NUMERICS, "profile": "fast"}}, "numerics profile must be one of portable, native or null"),
+    ({"numerics": {**NUMERICS, "mkl_cnr": 3}}, "numerics mkl_cnr must be a string"),
+    ({"numerics": {**NUMERICS, "extra": 1}}, "numerics must be a mapping"),
     ({"sim_config": "top"}, "sim_config must be a mapping"),
     ({"sim_config": {"task": "transfer_cube", "fps": 5}}, "sim_config has unknown key"),
     ({"sim_config": {"task": "transfer_cube", "cameras": "top"}}, "cameras must be a list"),

@@ -13,19 +13,19 @@ last bits; an experiment arm's `num_threads`); torch_compile (eager | inductor_f
 query compiled by torch.compile with freezing, CPU only, compiled before the node serves - up
 to a minute for the cpu preset on 2 cores; part of the numerics too, an arm's `torch_compile`);
 image_period_steps (the sim's: images arrive at the steps divisible by it only, so the node
-waits for them only there; refused unless it divides the policy's query period).
+waits for them only there; refused unless it divides the policy's query period); numerics
+(portable | native, default $ACT_NUMERICS or portable: the float32 kernels, core/numerics.py;
+applied before torch is loaded, which this module therefore imports only then, and checked
+against what the libraries report before the node serves).
 A bad checkpoint or setting: one line, exit 2.
 """
 from __future__ import annotations
 
-import torch  # before anything loads MuJoCo/OSMesa (docs/known_issues.md)
-
 from act_sim_node.contract.spin import spin_node
 from act_sim_node.contract.timing import now_ns
 
-from .core.checkpoint import CheckpointError
+from .core import numerics
 from .core.execution import ExecutionConfig, check_num_threads, check_torch_compile
-from .core.policy_loader import load_policy
 from .lockstep import LockstepController
 
 
@@ -34,6 +34,13 @@ class ActPolicyNode(LockstepController):
         # camera subscriptions follow once the checkpoint is read, the command publisher once
         # the policy can answer: the runner's recorder starts an episode only then
         super().__init__("act_policy", command_publisher=False)
+        profile = self.declare_parameter("numerics", numerics.requested_profile()).value
+        numerics.apply(profile)      # before torch loads its kernels
+        import torch
+
+        from .core.checkpoint import CheckpointError
+        from .core.policy_loader import load_policy
+
         checkpoint = self.declare_parameter("checkpoint", "").value
         execution = ExecutionConfig.from_ros_params(
             {name: self.declare_parameter(name, default).value
@@ -58,6 +65,7 @@ class ActPolicyNode(LockstepController):
             raise ValueError(f"parameter {exc}") from None
         self.image_period_steps = image_period
         self.policy.compile_model(torch_compile)    # before the first step arrives
+        self.kernels = numerics.check(profile)
         self.add_camera_subscriptions(self.policy.camera_names)
         self.create_command_publisher()
         self._timing_key = None
@@ -69,7 +77,9 @@ class ActPolicyNode(LockstepController):
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
             f"cameras {self.policy.camera_names} (every {image_period} step(s)); "
             f"num_threads {torch.get_num_threads()}; "
-            f"torch_compile {self.policy.torch_compile}")
+            f"torch_compile {self.policy.torch_compile}; numerics {profile} (torch "
+            f"{self.kernels['torch_cpu_capability']}, oneDNN {self.kernels['onednn_isa']}, MKL CNR "
+            f"{self.kernels['mkl_cnr']})")
 
     def _timed(self, predict_chunk):
         def timed_predict_chunk(*args, **kwargs):
@@ -89,7 +99,7 @@ class ActPolicyNode(LockstepController):
 
 def main(args=None) -> int:
     return spin_node(ActPolicyNode, "policy", args,
-                     config_errors=(CheckpointError, ValueError, FileNotFoundError))
+                     config_errors=(ValueError, FileNotFoundError))   # CheckpointError, NumericsError too
 
 
 if __name__ == "__main__":

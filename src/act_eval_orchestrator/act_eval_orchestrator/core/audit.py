@@ -21,11 +21,14 @@ is checked against the experiment (experiment.json), never only against itself. 
    revision recorded (`<40 hex>` or `<40 hex>-dirty`; dirty ones are counted in the summary).
 6. re-simulation (core/resim.py): the recorded commands replayed in the sim core from the
    recorded initial pose; every `/sim_state`, joint state, reward and frame hash must be
-   bit-identical; the first differing step is reported. With `repolicy`, in the same pass,
-   the experiment's policy for (arm, seed) (core/policy_kinds.py) answers every step's
-   re-simulated observation, and every recorded command must be its answer bit for bit.
-   Both hold on the kind of CPU that recorded the bag (its record's `host`); a difference on
-   a bag recorded on another kind, or before records named their CPU, says so.
+   bit-identical (the sim has no CPU-dependent kernel: act_sim_node/core/fixed_order.py); the
+   first differing step is reported. With `repolicy`, in the same pass, the experiment's
+   policy for (arm, seed) (core/policy_kinds.py) answers every step's re-simulated
+   observation, and each bag is classified by the largest |difference| of its recorded
+   commands from the policy's answers: identical (0), within the rounding tolerance (float32
+   kernels other than the recording's: another kind of CPU under native numerics), or
+   differs (a finding, naming the first step beyond the tolerance). A finding on a bag
+   recorded on another kind of CPU, or before records named their CPU, names both.
 Across bags: every grid cell recorded exactly once.
 
 The sim core (MuJoCo) and the policy core (torch) are imported lazily, torch first.
@@ -54,6 +57,24 @@ KINDS = ("corrupt", "incomplete", "duplicate", "missing", "metadata", "experimen
          "provenance", "resim", "repolicy")
 #: A git revision as the runner records it: 40 hex digits, "-dirty" for a modified checkout.
 REVISION = re.compile(r"[0-9a-f]{40}(-dirty)?")
+#: The re-policy's default rounding tolerance, rad (and normalized gripper units): 25x the
+#: largest honest difference measured and 1/300 of the smallest forgery (docs/evaluation.md,
+#: Determinism; scripts/audit_margins.py). MAX_TOLERANCE: the smallest forgery measured; a
+#: tolerance at or above it would pass that forgery.
+DEFAULT_TOLERANCE = 1e-5
+MAX_TOLERANCE = 1e-3
+
+
+def check_tolerance(tolerance) -> float:
+    """`tolerance` as a float in [0, MAX_TOLERANCE); ValueError (one line) otherwise."""
+    try:
+        value = float(tolerance)
+    except (TypeError, ValueError):
+        raise ValueError(f"--tolerance {tolerance!r}: expected a number") from None
+    if not 0.0 <= value < MAX_TOLERANCE:     # NaN fails both comparisons
+        raise ValueError(f"--tolerance {tolerance!r}: must be in [0, {MAX_TOLERANCE:g}): the smallest "
+                         f"forgery measured differs by {MAX_TOLERANCE:g} (docs/evaluation.md, Determinism)")
+    return value
 
 
 class Problem(NamedTuple):
@@ -73,9 +94,11 @@ class Auditor:
     """Checks bags of one experiment; caches suites, checkpoint hashes, sims and policies."""
 
     def __init__(self, exp_dir: pathlib.Path, record: Dict[str, Any], cfg: ExperimentConfig,
-                 repolicy: bool = False, root=None):
+                 repolicy: bool = False, root=None, tolerance: float = DEFAULT_TOLERANCE):
         self.exp_dir, self.record, self.cfg = exp_dir, record, cfg
-        self.repolicy, self.root = repolicy, root
+        self.repolicy, self.root, self.tolerance = repolicy, root, check_tolerance(tolerance)
+        #: {bag: largest |command difference| of its re-policy} (bags whose commands were re-run)
+        self.command_differences: Dict[str, float] = {}
         self._suites: Dict[str, Any] = {}
         self._hashes: Dict[str, str] = {}
         self._sims: Dict[str, Any] = {}
@@ -138,9 +161,12 @@ class Auditor:
         repolicy, why = (self._repolicy(episode) if self.repolicy else (None, None))
         if why:
             add("repolicy", why)
-        resim, policy_problem = replay_episode(self._sim(episode), rec, episode, repolicy)
+        resim, policy_problem, largest = replay_episode(self._sim(episode), rec, episode, repolicy,
+                                                        self.tolerance)
         self.resimulated += 1
         self.repolicy_checked += repolicy is not None
+        if largest is not None:
+            self.command_differences[rel] = largest
         if resim:
             add("resim", resim + self._host_note(episode))
         if policy_problem:
@@ -148,17 +174,24 @@ class Auditor:
         return problems, episode
 
     def _host_note(self, episode: Dict[str, Any]) -> str:
-        """For a re-run that differs: '' when the bag was recorded on this kind of CPU, else a
-        note naming both (float32 results differ in the last bits between instruction sets,
-        act_policy_node/core/host.py)."""
+        """For a re-run that differs: '' when the bag was recorded on this kind of CPU with this
+        process's float32 kernels, else a note naming both machines and numerics (float32
+        results differ in the last bits between kernels: act_policy_node/core/numerics.py)."""
+        from act_policy_node.core import numerics
         from act_policy_node.core.host import describe, same_kind, this_host
 
-        here = this_host()
-        recorded = episode.get("host")
-        if same_kind(recorded, here):
+        here, kernels = this_host(), numerics.kernels()
+        recorded, recorded_kernels = episode.get("host"), episode.get("numerics")
+        kernel_keys = ("torch_cpu_capability", "onednn_isa", "mkl_cnr")
+        same_kernels = recorded_kernels is None or all(recorded_kernels.get(k) == kernels.get(k) for k in kernel_keys)
+        if same_kind(recorded, here) and same_kernels:
             return ""
-        return (f" (recorded on {describe(recorded)}, audited on {describe(here)}: a re-run is bit-for-bit "
-                f"only on the kind of CPU that recorded it; docs/evaluation.md, Determinism)")
+        profiles = ""
+        if recorded_kernels is not None or kernels.get("profile"):
+            profiles = (f"; numerics {(recorded_kernels or {}).get('profile') or 'unrecorded'} recorded, "
+                        f"{kernels.get('profile') or 'none'} here")
+        return (f" (recorded on {describe(recorded)}, audited on {describe(here)}{profiles}: a re-run is "
+                f"bit-for-bit only with the recording's kernels; docs/evaluation.md, Determinism)")
 
     # ------------------------------------------------------------------ provenance
     def check_provenance(self, episode: Dict[str, Any]) -> List[str]:
@@ -260,7 +293,7 @@ def episode_folders(exp_dir: pathlib.Path) -> List[pathlib.Path]:
 
 
 def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress=None,
-                     seeds=None) -> AuditReport:
+                     seeds=None, tolerance: float = DEFAULT_TOLERANCE) -> AuditReport:
     """Audit every bag of `experiment_dir` (bags/<experiment>); see the module docstring.
 
     Args:
@@ -269,10 +302,13 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
         progress: optional callable(folder, problems) after each bag.
         seeds: training seeds whose grid cells must all be recorded (None = every seed of
             the experiment); bags of other seeds are still audited.
+        tolerance: re-policy commands within this |difference| of the recorded ones are
+            rounding, not a finding (0 = bit for bit; see check_tolerance).
     Raises:
         ValueError: not an experiment folder (no or a malformed experiment.json).
     """
     exp_dir = pathlib.Path(experiment_dir)
+    tolerance = check_tolerance(tolerance)
     record, cfg = load_experiment_record(exp_dir)
     problems: List[Problem] = []
     if experiment_hash(cfg) != record.get("experiment_hash"):
@@ -288,7 +324,7 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
         # act_policy_node.core), and the experiment module imports act_policy_node.core early.
         import torch  # noqa: F401
         import act_policy_node.core.inference  # noqa: F401
-    auditor = Auditor(exp_dir, record, cfg, repolicy=repolicy, root=root)
+    auditor = Auditor(exp_dir, record, cfg, repolicy=repolicy, root=root, tolerance=tolerance)
     claims: Dict[tuple, List[str]] = collections.defaultdict(list)
     failed = set()
     folders = episode_folders(exp_dir)
@@ -332,8 +368,21 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
                "problems": len(problems),
                "resimulated": auditor.resimulated, "repolicy_checked": auditor.repolicy_checked,
                "dirty": auditor.dirty,
-               "by_kind": dict(collections.Counter(p.kind for p in problems))}
+               "by_kind": dict(collections.Counter(p.kind for p in problems)),
+               **_repolicy_summary(auditor.command_differences, tolerance)}
     return AuditReport(problems, summary)
+
+
+def _repolicy_summary(differences: Dict[str, float], tolerance: float) -> Dict[str, Any]:
+    """The re-policy verdicts: bags whose commands were identical / within the tolerance /
+    beyond it, the largest difference among those within it, and every bag's largest."""
+    within = {bag: d for bag, d in differences.items() if 0.0 < d <= tolerance}
+    return {"tolerance": tolerance,
+            "repolicy_identical": sum(d == 0.0 for d in differences.values()),
+            "repolicy_within_tolerance": len(within),
+            "repolicy_differs": sum(d > tolerance for d in differences.values()),
+            "largest_within_tolerance": max(within.values(), default=None),
+            "command_differences": dict(sorted(differences.items()))}
 
 
 def _checkpoint_here(path: pathlib.Path) -> bool:

@@ -2,7 +2,8 @@
 
 One module makes, writes, reads and validates it. `FIELDS` is the one key list: every key with
 its type and bounds; a record has exactly these keys (`bag`, the .mcap's name, is added by the
-bag writer; `host` is absent from records made before it existed).
+bag writer; `host` and `numerics` are absent from records made before they existed, and
+`numerics` from the records of policies that run no torch).
 `make_episode_record(**fields)` validates a new record; `read_episode_record(folder)` refuses
 anything that is not a regular file of at most MAX_RECORD_BYTES, not JSON, or has a
 missing, unknown, wrong-typed or out-of-bounds field, raising `EpisodeRecordError` (one line)
@@ -138,6 +139,23 @@ def _host(v) -> Optional[str]:
     return None
 
 
+NUMERICS_KEYS = ("profile", "torch", "torch_cpu_capability", "onednn_isa", "mkl_cnr")
+
+
+def _numerics(v) -> Optional[str]:
+    from act_policy_node.core.numerics import PROFILES
+
+    if not isinstance(v, dict) or set(v) != set(NUMERICS_KEYS):
+        return f"must be a mapping of {', '.join(NUMERICS_KEYS)}"
+    if v["profile"] is not None and v["profile"] not in PROFILES:
+        return f"profile must be one of {', '.join(PROFILES)} or null"
+    for key in NUMERICS_KEYS[1:]:
+        problem = _text(128, optional=True)(v[key])
+        if problem:
+            return f"{key} {problem}"
+    return None
+
+
 def _sim_config(v) -> Optional[str]:
     from act_sim_node.core.config import SimConfig
 
@@ -202,11 +220,14 @@ FIELDS: Tuple[Field, ...] = (
     Field("sim_config", _sim_config, "the SimConfig the sim ran with (as a dict)"),
     Field("host", _host, "the CPU of the process that recorded the episode, where its nodes ran "
                          "(act_policy_node.core.host.host_cpu; with --attach the policy may run elsewhere)"),
+    Field("numerics", _numerics, "the numerics profile and float32 kernels the policy ran with "
+                                 "(act_policy_node.core.numerics.kernels; absent for policies without "
+                                 "torch and in records made before profiles existed)"),
     Field("bag", _text(256, optional=True), "the .mcap file's name (added by the bag writer)"),
 )
 KEYS: Tuple[str, ...] = tuple(f.name for f in FIELDS)
 #: Keys a record may lack: records written before the key existed are still records.
-OPTIONAL_KEYS: Tuple[str, ...] = ("host",)
+OPTIONAL_KEYS: Tuple[str, ...] = ("host", "numerics")
 #: Keys `make_episode_record` takes (the bag writer adds `bag`).
 MADE_KEYS: Tuple[str, ...] = tuple(k for k in KEYS if k != "bag")
 
@@ -346,7 +367,8 @@ def experiment_disagreements(record: Dict[str, Any], cfg, sim_config: Optional[D
         sim_config: the experiment's SimConfig as a dict (its sim_config file with the task set),
             or None when it could not be loaded (then sim_config is not compared).
         check_pose_suite: also compare the pose-suite path as written.
-    Compared: experiment, task, pose suite, the arm's policy kind, its checkpoint for the seed,
+    Compared: experiment, task, pose suite, the numerics profile (when recorded), the arm's
+    policy kind, its checkpoint for the seed,
     execution settings, episode length, record mode, and the sim config (cameras included) with
     the cameras of frame_sha256. An arm not in the experiment is named alone.
     """
@@ -375,6 +397,9 @@ def experiment_disagreements(record: Dict[str, Any], cfg, sim_config: Optional[D
         del want["pose_suite"]
     out = [f"{key}: recorded {_short(record[key])}, the experiment's is {_short(value)}"
            for key, value in want.items() if record[key] != value]
+    recorded_profile = (record.get("numerics") or {}).get("profile", "absent")
+    if "numerics" in record and recorded_profile != cfg.numerics:
+        out.append(f"numerics: recorded {recorded_profile}, the experiment's is {cfg.numerics}")
     cameras = record["sim_config"].get("cameras", [])
     if sorted(record["frame_sha256"]) != sorted(cameras):
         out.append(f"frame_sha256 holds cameras {sorted(record['frame_sha256'])}, the sim config "

@@ -37,6 +37,7 @@ import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
 
 from act_policy_node.core.execution import ExecutionConfig, check_num_threads, check_torch_compile
+from act_policy_node.core.numerics import DEFAULT_PROFILE, NumericsError, check_profile
 from act_sim_node.core.config import MAX_IMAGE_PERIOD_STEPS
 from act_sim_node.core.tasks import get_task
 from act_sim_node.core.typed_config import ConfigError, check_fields, load_config_file
@@ -51,7 +52,7 @@ POLICIES = policy_names()
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 #: Top-level fields that `key=value` overrides may set (arms and compare are structured).
 OVERRIDABLE = ("name", "task", "pose_suite", "pose_indices", "episode_length_steps",
-               "sim_config", "record_images", "record_every_k", "image_period_steps")
+               "sim_config", "record_images", "record_every_k", "image_period_steps", "numerics")
 
 
 class ExperimentError(ConfigError):
@@ -230,6 +231,12 @@ class ExperimentConfig:
             arm's query period: temporal_ensemble arms need 1; chunked arms query every
             n_action_steps (checked here when set, else by the policy node against the
             checkpoint's chunk size). Left out of `to_dict` when 1.
+        numerics: the float32 kernels of every process that runs a policy of this experiment
+            (act_policy_node.core.numerics): "portable" (the default: the same commands on
+            every x86-64-v3 CPU) or "native" (the machine's fastest kernels; bit-for-bit on this
+            kind of CPU only). Left out of `to_dict` at the default, so earlier experiments keep
+            their hash (their bags, recorded before profiles existed, were native; their
+            records say so by lacking `numerics`).
         arms: the arms, at least one.
         compare: [arm_a, arm_b], the difference reported is a minus b paired by seed; may be
             left out with a single arm.
@@ -245,6 +252,7 @@ class ExperimentConfig:
     record_images: str = "every_k"
     record_every_k: int = 20
     image_period_steps: int = 1
+    numerics: str = DEFAULT_PROFILE
     compare: Optional[List[str]] = None
 
     def __post_init__(self):
@@ -272,6 +280,10 @@ class ExperimentConfig:
                                   f"{RECORD_IMAGE_MODES}")
         if self.record_every_k < 1:
             raise ExperimentError("record_every_k must be a positive integer")
+        try:
+            check_profile(self.numerics)
+        except NumericsError as exc:
+            raise ExperimentError(str(exc)) from None
         self._check_arms()
         self._check_image_period()
 
@@ -340,12 +352,15 @@ class ExperimentConfig:
         out["arms"] = [arm.to_dict() for arm in self.arms]
         if self.image_period_steps == 1:   # the default stays out: earlier experiments keep their hash
             del out["image_period_steps"]
+        if self.numerics == DEFAULT_PROFILE:
+            del out["numerics"]
         return out
 
     @classmethod
     def from_record(cls, record: Dict[str, Any]) -> "ExperimentConfig":
-        """The config that `to_dict` gave (plus an optional "experiment_hash" key, ignored)."""
-        return cls(**{k: v for k, v in record.items() if k != "experiment_hash"})
+        """The config that `to_dict` gave (plus the optional record keys "experiment_hash" and
+        "numerics_kernels", ignored)."""
+        return cls(**{k: v for k, v in record.items() if k not in ("experiment_hash", "numerics_kernels")})
 
 
 class Episode(NamedTuple):

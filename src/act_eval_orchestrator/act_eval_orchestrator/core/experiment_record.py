@@ -4,7 +4,9 @@ One writer (`write_experiment_record`, used by `act-eval run`), one check
 (`check_experiment_record`: a rerun must use the same config, since a different one under the
 same name would mix results) and one reader (`load_experiment_record`, used by the report and
 the audit). The file is `{"experiment_hash": sha256 hex, **ExperimentConfig.to_dict()}` as
-JSON, indent 1, sorted keys, one trailing newline.
+JSON, indent 1, sorted keys, one trailing newline; an experiment with a torch policy adds
+`numerics_kernels`, the float32 kernels its profile gave where the record was first written
+(act_policy_node.core.numerics.probe; each episode record holds its own).
 """
 from __future__ import annotations
 
@@ -46,8 +48,15 @@ def write_experiment_record(cfg: ExperimentConfig, folder) -> pathlib.Path:
     check_experiment_record(cfg, folder)
     path = folder / RECORD_FILE
     if not path.is_file():
+        from act_policy_node.core import numerics
+
+        from .policy_kinds import policy_kind
+
+        record = experiment_record(cfg)
+        if any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
+            record["numerics_kernels"] = numerics.probe(cfg.numerics)
         folder.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(experiment_record(cfg), indent=1, sort_keys=True) + "\n")
+        path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
     return path
 
 

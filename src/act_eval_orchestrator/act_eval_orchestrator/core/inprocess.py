@@ -2,7 +2,9 @@
 
 Used by the benchmark (ROS overhead as a ratio) and by the determinism checks: a rollout
 through the nodes must equal this one bit for bit (same pose, checkpoint, execution mode).
-Import order matters here: torch before MuJoCo (docs/known_issues.md).
+Import order matters here: torch before MuJoCo (docs/known_issues.md). The policy runs with
+this process's float32 kernels: choose its numerics profile (act_policy_node.core.numerics.apply)
+before torch is first imported, as the policy node does, for the two to agree bit for bit.
 """
 from __future__ import annotations
 
