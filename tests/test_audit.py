@@ -197,7 +197,7 @@ def test_a_changed_command_fails_resimulation_and_repolicy(recorded, tmp_path):
     report = audit_experiment(copy, repolicy=True)
     by_bag = {(p.bag, p.kind): p.message for p in report.problems}
     assert by_bag[("act/seed0/pose1", "repolicy")].startswith("step 12: recorded command differs"), by_bag
-    assert "tolerance 1e-05" in by_bag[("act/seed0/pose1", "repolicy")]
+    assert "tolerance 0.0001" in by_bag[("act/seed0/pose1", "repolicy")]
     assert report.summary["repolicy_differs"] == 1
 
 

@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "command (any record_images mode)")
     audit.add_argument("--tolerance", type=float, default=None, metavar="RAD",
                        help="largest |command difference| of a re-policy that counts as float32 "
-                            "rounding (default 1e-5; 0 = bit for bit; docs/evaluation.md, Determinism)")
+                            "rounding (default 1e-4; 0 = bit for bit; docs/evaluation.md, Determinism)")
     audit.add_argument("--numerics", choices=("portable", "native"), default=None,
                        help="float32 kernels of the re-policy (default: the experiment's numerics)")
     audit.add_argument("--seed", action="append", type=int, default=None,

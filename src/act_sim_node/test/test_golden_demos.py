@@ -7,6 +7,7 @@ dispatched kernel left (core/fixed_order.py); a machine that gives another hash 
 other demonstrations than the zoo was trained on, and the harness's evidence would not carry
 over to it (docs/evaluation.md, Determinism).
 """
+import json
 import pathlib
 
 import pytest
@@ -16,10 +17,8 @@ from act_sim_node.core.demos import generate_demos
 from act_sim_node.core.provenance import cpu_identity
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
-GOLDEN_EPISODE_0 = {
-    "transfer_cube": "b3a6d55115f8acb8bf020e9142d46d05b2238d9a10b5b3426c563045b4416a1e",
-    "insertion": "826c89a8353b5ba5dd408cb9905b879e2364b4470bb85b019159ae0d75a681a1",
-}
+GOLDEN_EPISODE_0 = {task: digest for task, digest in json.loads(
+    (ROOT / "tests/fixtures/golden_demos.json").read_text()).items() if not task.startswith("_")}
 
 
 @pytest.mark.parametrize("task", sorted(GOLDEN_EPISODE_0))

@@ -57,12 +57,13 @@ KINDS = ("corrupt", "incomplete", "duplicate", "missing", "metadata", "experimen
          "provenance", "resim", "repolicy")
 #: A git revision as the runner records it: 40 hex digits, "-dirty" for a modified checkout.
 REVISION = re.compile(r"[0-9a-f]{40}(-dirty)?")
-#: The re-policy's default rounding tolerance, rad (and normalized gripper units): 25x the
-#: largest honest difference measured and 1/300 of the smallest forgery (docs/evaluation.md,
-#: Determinism; scripts/audit_margins.py). MAX_TOLERANCE: the smallest forgery measured; a
-#: tolerance at or above it would pass that forgery.
-DEFAULT_TOLERANCE = 1e-5
-MAX_TOLERANCE = 1e-3
+#: The re-policy's default rounding tolerance, rad (and normalized gripper units): 50x the
+#: largest honest difference measured (1.9e-6: native bags re-run with an old CPU's kernels)
+#: and 1/100 of the smallest forgery measured (a 0.01 rad edit of one command; another arm's
+#: or seed's checkpoint: >= 0.1), docs/evaluation.md, Determinism; scripts/audit_margins.py.
+#: MAX_TOLERANCE: that smallest forgery; a tolerance at or above it would pass it.
+DEFAULT_TOLERANCE = 1e-4
+MAX_TOLERANCE = 1e-2
 
 
 def check_tolerance(tolerance) -> float:
