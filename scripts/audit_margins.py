@@ -117,9 +117,9 @@ def forgeries(exp_dirs) -> dict:
             }
             rel = f"{pathlib.Path(exp).name}/{folder.relative_to(exp)}"
             for name, repolicy in forged.items():
-                result = replay_episode(sim, rec, episode, repolicy)
-                # a re-policy that cannot answer (e.g. a query at a step with no images) is
-                # a finding whatever the difference: detected
+                result = replay_episode(sim, rec, episode, repolicy, tolerance=float("inf"))
+                # with no tolerance to exceed, a re-policy finding is one that cannot answer
+                # (e.g. a query at a step with no images): detected whatever the difference
                 note(name, float("inf") if result.repolicy else result.largest_command_difference, rel)
             edited = dict(rec, commands=dict(rec["commands"]))     # {step: (14,) command}
             edited["commands"][10] = rec["commands"][10] + np.eye(14)[0] * 0.01
@@ -133,6 +133,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("experiments", nargs="+", help="experiment folders of honest ACT bags (bags/<name>)")
     ap.add_argument("--bags", type=int, default=10, help="bags per arm to use (default 10)")
+    ap.add_argument("--forgeries-only", action="store_true", help="skip the honest margin")
     ap.add_argument("--_honest", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._honest:
@@ -150,7 +151,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         copies = subset(args.experiments, args.bags, pathlib.Path(tmp))
         largest_honest = 0.0
-        for name, variables in EMULATED.items():
+        for name, variables in ({} if args.forgeries_only else EMULATED).items():
             env = {k: v for k, v in os.environ.items() if k not in PINNED}
             env.update(variables)
             done = subprocess.run([sys.executable, __file__, "--_honest", *map(str, copies)], env=env,
