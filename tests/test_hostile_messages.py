@@ -196,6 +196,23 @@ def test_a_foreign_complete_observation_does_not_wedge_the_next_episode(driven):
     assert rig.alive()
 
 
+def test_an_answer_to_the_final_observation_is_not_recorded(driven):
+    """A controller that answers every observation, the last one too: the sim rejects that
+    command as `finished`, and the recorder drops it (counted), so the bag holds commands
+    0..T-1 only and the audit agrees with the sim."""
+    rig = driven
+    rig.matched("joint_command", 2)   # the sim and the recorder
+    episode = rig.normal_episode()
+    kind = "command after the last step"
+    before = rig.recorder.drops.counts[kind]
+    rig.pubs["joint_command"].publish(messages.command_msg(episode, STEPS, np.zeros(14)))
+    assert wait_for(lambda: rig.recorder.drops.counts[kind] == before + 1, 10, rig.spin), rig.recorder.drops.counts
+    assert STEPS not in rig.recorder.seen.get(episode, {}).get(rig.recorder.resolve_topic_name("joint_command"), set())
+    assert wait_for(lambda: "command rejected: finished" in rig.sim.log(), 10, rig.spin), rig.sim.log()
+    assert rig.alive()
+    rig.normal_episode()
+
+
 def _rss_kb(pid):
     for line in pathlib.Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):

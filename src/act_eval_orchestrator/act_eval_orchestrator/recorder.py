@@ -34,7 +34,8 @@ class EpisodeRecorder(Node):
 
     Messages whose (episode, step) does not parse (frame id, stamp, or the first values of
     `reward` - exactly 5 - and `sim_state`), that cannot be deserialized, whose step is beyond
-    `max_step`, whose episode is beyond the MAX_EPISODES_KEPT kept ones, or (with `max_step`)
+    `max_step` (for commands: at or beyond it, the sim rejects an answer to the final
+    observation), whose episode is beyond the MAX_EPISODES_KEPT kept ones, or (with `max_step`)
     that exceed an episode's budget of twice one message per topic and step are dropped:
     counted per kind in `drops.counts` and logged once per kind (and at 10, 100, ...). The
     runner then sees the episode incomplete, or its bag fails the audit, as for any lost message.
@@ -89,6 +90,9 @@ class EpisodeRecorder(Node):
         step)` -> whether to keep the bytes (after storing what it needs)."""
         resolved = self.resolve_topic_name(topic)
         from_bytes, from_msg = reader
+        # Commands answer observations 0..T-1: one for step T (an answer to the final
+        # observation) is rejected by the sim as `finished`, so it is not the episode's.
+        last_command = topic == "joint_command" and self.max_step < stamps.MAX_STEP
 
         def callback(data: bytes):
             received = now_ns()
@@ -105,6 +109,9 @@ class EpisodeRecorder(Node):
             episode, step = key
             if step > self.max_step:
                 return self.drops.drop("step beyond the episode", f"{resolved} step {step} > {self.max_step}")
+            if last_command and step == self.max_step:
+                return self.drops.drop("command after the last step",
+                                       f"{resolved} step {step}: the episode ends at it; the sim rejects it")
             if episode < self.episode_floor:
                 return self.drops.drop("episode of replaced nodes", f"{resolved} episode {episode} < "
                                        f"{self.episode_floor}")

@@ -11,6 +11,8 @@ import pathlib
 import pytest
 
 from act_eval_orchestrator.core.experiment import experiment_hash, load_experiment
+from act_eval_orchestrator.core.policy_kinds import policy_kind
+from act_policy_node.core import numerics
 from act_eval_orchestrator.core.experiment_record import (check_experiment_record, experiment_record,
                                                           load_experiment_record, write_experiment_record)
 
@@ -33,8 +35,17 @@ def test_hash_and_record_unchanged(tmp_path, name):
     cfg = load_experiment(_config_path(name, entry, tmp_path), check_files=False)
     assert experiment_hash(cfg) == entry["experiment_hash"]
     path = write_experiment_record(cfg, tmp_path / "bags" / cfg.name)
-    assert path.read_text() == entry["experiment_json"]
+    written = json.loads(path.read_text())
+    # An experiment with a torch policy also records the kernels its profile gives here (the
+    # one addition since those recordings); the rest is byte-identical.
+    kernels = written.pop("numerics_kernels", None)
+    torch_policy = any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms)
+    assert kernels == (numerics.probe(cfg.numerics) if torch_policy else None)
+    assert json.dumps(written, indent=1, sort_keys=True) + "\n" == entry["experiment_json"]
+    if not torch_policy:
+        assert path.read_text() == entry["experiment_json"]
     record, again = load_experiment_record(path.parent)
+    record.pop("numerics_kernels", None)
     assert record == json.loads(json.dumps(experiment_record(cfg)))
     assert again == cfg and experiment_hash(again) == experiment_hash(cfg)
 
