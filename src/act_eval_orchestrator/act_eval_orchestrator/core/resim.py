@@ -5,7 +5,7 @@ control step k = 0..T the re-simulated state, joint states, reward and rendered 
 compared bit for bit with the bag, and (with a re-policy, core/policy_kinds.py) the policy is
 asked for command k on the re-simulated observation - qpos and the frames rendered from the
 re-simulated state, exactly what the sim node would have published - and its answer compared
-bit for bit with the recorded command k. The sim is then stepped with the recorded command.
+with the recorded command k. The sim is then stepped with the recorded command.
 
 While the re-simulation agrees, the re-simulated observations are the recorded ones, so this
 is the closed loop the policy ran in: a bag produced by any other policy (or checkpoint, or
@@ -14,7 +14,7 @@ execution setting) fails whatever images it stored (record_images all / every_k 
 Physics is compared bit for bit. Commands are compared at every step (teacher-forced by the
 recorded ones, so a difference cannot grow through the sim) and the largest |difference| is
 kept: a re-run on other float32 kernels than the recording's (another kind of CPU under native
-numerics) differs in the last bits, ~1e-7 rad, while another checkpoint, execution mode or an
+numerics) differs in the last bits, 1e-7 to 2e-6 rad measured, while another checkpoint, execution mode or an
 edited command differs by orders of magnitude more (margins measured in docs/evaluation.md,
 Determinism). `tolerance` is where rounding ends: 0 demands bit-identical commands.
 """
