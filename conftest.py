@@ -20,7 +20,13 @@ try:
     # (portable, or $ACT_NUMERICS): in-process rollouts and audits equal the nodes' bit for bit.
     from act_policy_node.core import numerics
 
-    numerics.apply(numerics.requested_profile())
+    try:
+        numerics.apply(numerics.requested_profile())
+    except numerics.NumericsError as exc:   # e.g. a CPU without AVX2/FMA: say so, run native
+        import sys
+
+        print(f"conftest: {exc}; this test session runs numerics=native", file=sys.stderr)
+        numerics.apply("native")
     import torch  # noqa: F401
     import torchvision  # noqa: F401
 except ImportError:  # the sim-only tests do not need them
