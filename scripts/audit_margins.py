@@ -29,16 +29,18 @@ import subprocess
 import sys
 import tempfile
 
+from act_policy_node.core import numerics   # no torch: the profile's variables only
+
 #: Kernel sets an auditor on another x86 CPU may have, emulated by the libraries' variables.
 EMULATED = {
-    "portable profile (AVX2; oneDNN AVX2; MKL COMPATIBLE)": {
-        "ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_CBWR": "COMPATIBLE,STRICT"},
+    "portable profile (AVX2; oneDNN AVX2; MKL COMPATIBLE)": dict(numerics.PORTABLE_ENVIRONMENT),
     "an AVX2 CPU, native (torch AVX2; oneDNN AVX2)": {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2"},
     "torch AVX2 only": {"ATEN_CPU_CAPABILITY": "avx2"},
     "an old CPU (torch default; oneDNN SSE4.1; MKL COMPATIBLE)": {
         "ATEN_CPU_CAPABILITY": "default", "ONEDNN_MAX_CPU_ISA": "SSE41", "MKL_CBWR": "COMPATIBLE"},
 }
-PINNED = ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_CBWR", "ACT_NUMERICS")
+#: What a child's environment must not inherit: the profile's variables and their name.
+PINNED = (*numerics.PORTABLE_ENVIRONMENT, numerics.PROFILE_VARIABLE)
 
 
 def subset(exp_dirs, per_arm: int, out: pathlib.Path) -> list:
@@ -139,7 +141,6 @@ def main() -> int:
     if args._honest:
         honest(args.experiments)
         return 0
-    from act_policy_node.core import numerics
     from act_sim_node.core.provenance import cpu_identity
 
     profiles = {json.loads((pathlib.Path(e) / "experiment.json").read_text()).get("numerics", "portable")

@@ -21,7 +21,6 @@ from act_policy_node.core import numerics
 
 from .core.experiment import load_experiment, load_experiment_suite, parse_overrides, resolve_path
 from .core.experiment_record import check_experiment_record
-from .core.policy_kinds import policy_kind
 from .episode import EpisodeFailed, IncompleteRecording  # noqa: F401  (the errors of a run)
 from .grid import Selection, Shard, run_experiment, run_in_rounds
 from .ray_config import RayConfig, load_ray_config
@@ -125,7 +124,7 @@ def run(request: RunRequest) -> dict:
     suite = load_experiment_suite(cfg)
     bags_root = request.bags_root or resolve_path("bags")
     check_experiment_record(cfg, bags_root / cfg.name)
-    if any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
+    if cfg.runs_torch_policy:
         numerics.environment(cfg.numerics)   # NumericsError (one line) where the profile cannot hold
     if request.attach and len({(e.arm, e.seed) for e in sel.cells(cfg, suite)}) > 1:
         raise ValueError("--attach drives the nodes you started: name the one --arm and --seed they serve")

@@ -11,7 +11,6 @@ import pathlib
 import pytest
 
 from act_eval_orchestrator.core.experiment import experiment_hash, load_experiment
-from act_eval_orchestrator.core.policy_kinds import policy_kind
 from act_policy_node.core import numerics
 from act_eval_orchestrator.core.experiment_record import (check_experiment_record, experiment_record,
                                                           load_experiment_record, write_experiment_record)
@@ -39,7 +38,7 @@ def test_hash_and_record_unchanged(tmp_path, name):
     # An experiment with a torch policy also records the kernels its profile gives here (the
     # one addition since those recordings); the rest is byte-identical.
     kernels = written.pop("numerics_kernels", None)
-    torch_policy = any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms)
+    torch_policy = cfg.runs_torch_policy
     assert kernels == (numerics.probe(cfg.numerics) if torch_policy else None)
     assert json.dumps(written, indent=1, sort_keys=True) + "\n" == entry["experiment_json"]
     if not torch_policy:

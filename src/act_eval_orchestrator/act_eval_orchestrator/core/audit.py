@@ -319,7 +319,7 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
     except ExperimentError as exc:
         problems.append(Problem(".", "provenance", f"grid not checkable: {exc}"))
         grid = set()
-    if any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
+    if cfg.runs_torch_policy:
         # Checkpoints need the policy core, imported in full before MuJoCo loads OSMesa: torch
         # and torchvision (which pulls in triton) after OSMesa crash the process (see
         # act_policy_node.core), and the experiment module imports act_policy_node.core early.

@@ -339,6 +339,12 @@ class ExperimentConfig:
             raise ExperimentError(f"compare: arms {self.compare[0]} and {self.compare[1]} share "
                                   f"no training seed to pair on")
 
+    @property
+    def runs_torch_policy(self) -> bool:
+        """Whether an arm's policy kind needs a checkpoint (a torch policy: the numerics
+        profile, checkpoint hashes and the policy core concern it)."""
+        return any(policy_kind(arm.policy).needs_checkpoint for arm in self.arms)
+
     def arm(self, name: str) -> ArmConfig:
         """The arm called `name` (KeyError if none)."""
         for arm in self.arms:

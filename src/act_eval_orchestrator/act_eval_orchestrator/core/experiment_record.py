@@ -14,6 +14,8 @@ import json
 import pathlib
 from typing import Any, Dict, Tuple
 
+from act_policy_node.core import numerics
+
 from .experiment import ExperimentConfig, ExperimentError, experiment_hash
 
 RECORD_FILE = "experiment.json"
@@ -48,12 +50,8 @@ def write_experiment_record(cfg: ExperimentConfig, folder) -> pathlib.Path:
     check_experiment_record(cfg, folder)
     path = folder / RECORD_FILE
     if not path.is_file():
-        from act_policy_node.core import numerics
-
-        from .policy_kinds import policy_kind
-
         record = experiment_record(cfg)
-        if any(policy_kind(arm.policy).needs_checkpoint for arm in cfg.arms):
+        if cfg.runs_torch_policy:
             record["numerics_kernels"] = numerics.probe(cfg.numerics)
         folder.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")

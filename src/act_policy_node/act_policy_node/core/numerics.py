@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import functools
 import os
-import pathlib
 import re
 import sys
 import tempfile
 from typing import Dict, Mapping, MutableMapping, Optional
+
+from act_sim_node.core.provenance import read_cpuinfo
 
 #: The profiles, the default first (chosen by measurement: docs/evaluation.md, Determinism).
 PROFILES = ("portable", "native")
@@ -62,17 +63,8 @@ def check_profile(profile) -> str:
 def missing_baseline(cpuinfo: Optional[str] = None) -> list:
     """BASELINE_FLAGS this CPU lacks (all of them on a non-x86 CPU or unreadable /proc/cpuinfo).
     `cpuinfo`: the text of /proc/cpuinfo, for tests."""
-    if cpuinfo is None:
-        try:
-            cpuinfo = pathlib.Path("/proc/cpuinfo").read_text()
-        except OSError:
-            cpuinfo = ""
-    for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "flags":
-            flags = set(value.split())
-            return [f for f in BASELINE_FLAGS if f not in flags]
-    return list(BASELINE_FLAGS)
+    flags = read_cpuinfo(cpuinfo)[1] or set()
+    return [f for f in BASELINE_FLAGS if f not in flags]
 
 
 def _refuse_unless_baseline(profile: str, cpuinfo: Optional[str] = None) -> None:

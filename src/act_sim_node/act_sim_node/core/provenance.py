@@ -26,13 +26,9 @@ def code_revision(mark_dirty: bool = True) -> str:
 VECTOR_FLAGS = ("sse4_2", "avx", "fma", "avx2", "avx512f", "avx512_bf16", "amx_bf16")
 
 
-def cpu_identity(cpuinfo: str | None = None) -> dict:
-    """{"model": /proc/cpuinfo's first model name, "native_bf16": AMX or AVX512-BF16 among its
-    flags, "vector_flags": which of VECTOR_FLAGS it has (in that order)}; model and native_bf16
-    are None, vector_flags [] when /proc/cpuinfo is unreadable. `cpuinfo`: its text, for tests.
-
-    The same command gives different scripted demonstrations on an AVX-512 Xeon and an AVX2-only
-    AMD EPYC (content hashes in docs/evaluation.md, Determinism), so demos record this."""
+def read_cpuinfo(cpuinfo: str | None = None) -> tuple:
+    """(/proc/cpuinfo's first model name, the set of its first `flags` line), each None when
+    absent or unreadable (a non-x86 CPU has no `flags` line). `cpuinfo`: its text, for tests."""
     if cpuinfo is None:
         try:
             cpuinfo = pathlib.Path("/proc/cpuinfo").read_text()
@@ -45,6 +41,17 @@ def cpu_identity(cpuinfo: str | None = None) -> dict:
             model = value.strip()
         elif key.strip() == "flags" and flags is None:
             flags = set(value.split())
+    return model, flags
+
+
+def cpu_identity(cpuinfo: str | None = None) -> dict:
+    """{"model": /proc/cpuinfo's first model name, "native_bf16": AMX or AVX512-BF16 among its
+    flags, "vector_flags": which of VECTOR_FLAGS it has (in that order)}; model and native_bf16
+    are None, vector_flags [] when /proc/cpuinfo is unreadable. `cpuinfo`: its text, for tests.
+
+    The same command gives different scripted demonstrations on an AVX-512 Xeon and an AVX2-only
+    AMD EPYC (content hashes in docs/evaluation.md, Determinism), so demos record this."""
+    model, flags = read_cpuinfo(cpuinfo)
     return {"model": model,
             "native_bf16": None if flags is None else bool(flags & {"amx_bf16", "avx512_bf16"}),
             "vector_flags": [f for f in VECTOR_FLAGS if flags and f in flags]}
