@@ -11,7 +11,11 @@
 # policy_best.ckpt; and `final` with EXPORT) is exported once to zoo/<name>/ with bf16
 # parameters, its sidecar holding the provenance and the commands below. A run whose EXPORT
 # files are all in zoo/ is not trained again; one re-trained for a missing export must give
-# the committed ones bit for bit, or the script stops. DEVICE=auto uses a GPU when there is one.
+# the committed ones bit for bit, or the script stops; NEW_RUN=1 instead makes such a run (one
+# trained on another kind of CPU) the zoo's: the old checkpoints' identities go to
+# zoo/<name>/replaced.json (scripts/zoo_new_run.py). DEVICE=auto uses a GPU when there is one.
+# bf16 autocast (config/policy/cpu.yaml) only on a CPU with native bf16 (avx512_bf16 or AMX);
+# elsewhere the run trains in float32 (--set bf16_autocast=false, in its reproduce command).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 DEVICE="${DEVICE:-auto}"
@@ -30,13 +34,18 @@ case "$TASK" in
   transfer_cube) prefix="cpu" ;;        # the names the committed zoo has had from the start
   *) prefix="cpu_${TASK}" ;;
 esac
+precision=()
+on_cpu() { [ "$DEVICE" = "cpu" ] || { [ "$DEVICE" = "auto" ] && ! command -v nvidia-smi >/dev/null; }; }
+if on_cpu && ! grep -q -w -E 'avx512_bf16|amx_bf16' /proc/cpuinfo; then
+  precision=(--set bf16_autocast=false)
+fi
 demos_cmd=(act-sim demos --task "$TASK" --episodes 50 --seed 0 --out "$DATA"
            --config config/sim_cpu.yaml)
 for seed in $SEEDS; do
   for variant in $VARIANTS; do
     name="${prefix}_${variant}_s${seed}"
     train_cmd=(act-policy train --config config/policy/cpu.yaml --variant "$variant"
-               --data "$DATA" --seed "$seed" --steps "$STEPS" --out "runs/zoo/$name")
+               --data "$DATA" --seed "$seed" --steps "$STEPS" --out "runs/zoo/$name" "${precision[@]}")
     # Train only for an export still missing (a committed zoo is not re-trained because runs/
     # is gone), unless the run is there already.
     missing=""
@@ -57,16 +66,25 @@ for seed in $SEEDS; do
         # Re-trained for another export: this one must come out bit for bit as committed.
         check="$(mktemp -d)"
         act-policy export "runs/zoo/$name/$which" "$check/$which" --dtype bfloat16 >/dev/null
-        if ! cmp -s "$check/$which.safetensors" "zoo/$name/$which.safetensors"; then
-          echo "train_zoo: error: runs/zoo/$name/$which re-trained here differs from the committed" \
-               "zoo/$name/$which.safetensors (sha256 $(sha256sum < "$check/$which.safetensors" | cut -c1-12)" \
-               "vs $(sha256sum < "zoo/$name/$which.safetensors" | cut -c1-12)); another CPU kind or stack?" \
-               "(zoo/README.md)" >&2
+        if cmp -s "$check/$which.safetensors" "zoo/$name/$which.safetensors"; then
           rm -rf "$check"
+          echo "train_zoo: zoo/$name/$which.safetensors reproduced bit for bit"
+          continue
+        fi
+        differs="sha256 $(sha256sum < "$check/$which.safetensors" | cut -c1-12) vs the committed $(sha256sum < "zoo/$name/$which.safetensors" | cut -c1-12)"
+        rm -rf "$check"
+        if [ "${NEW_RUN:-0}" != "1" ]; then
+          echo "train_zoo: error: runs/zoo/$name/$which re-trained here differs from the committed" \
+               "zoo/$name/$which.safetensors ($differs): another CPU kind or stack? NEW_RUN=1 makes" \
+               "this run the zoo's (the old checkpoints' sha256 kept in zoo/$name/replaced.json)" >&2
           exit 1
         fi
-        rm -rf "$check"
-        echo "train_zoo: zoo/$name/$which.safetensors reproduced bit for bit"
+        # A new run: best and final both come from it, so every committed checkpoint of this
+        # name goes (recorded in replaced.json), then this export and the rest are written anew.
+        python scripts/zoo_new_run.py "zoo/$name" \
+          --why "re-trained as a new run on $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs) ($differs)"
+        "${export_cmd[@]}" --reproduce "${demos_cmd[*]}" --reproduce "${train_cmd[*]}" \
+          --reproduce "${export_cmd[*]}"
       fi
     done
   done

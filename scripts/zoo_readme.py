@@ -74,10 +74,31 @@ def rows(zoo: pathlib.Path) -> list[dict]:
             "dtype": export.get("weights_dtype", "float32"),
             "sha256": checkpoint_sha256(stem), "weights_sha256": _file_sha256(weights),
             "code_revision": prov.get("code_revision"),
+            "cpu": cpu_kind(prov.get("host_cpus"), cfg.get("bf16_autocast")),
             "dataset_hash": prov.get("dataset_hash"),
             "reproduce": reproduce, "path": stem.relative_to(ROOT)
             if stem.is_relative_to(ROOT) else stem})
     out.sort(key=lambda r: (r["task"] or "", r["name"], SELECTIONS.index(r["selection"])))
+    return out
+
+
+def cpu_kind(host_cpus, bf16_autocast) -> str:
+    """The CPU(s) a checkpoint's run trained on, from its sidecar, and its precision."""
+    if not host_cpus:
+        return "not recorded"
+    models = list(dict.fromkeys(c.get("model", "?") for c in host_cpus if isinstance(c, dict)))
+    native = all(c.get("native_bf16") for c in host_cpus if isinstance(c, dict))
+    precision = "bf16 autocast" if bf16_autocast and native else (
+        "bf16 autocast, emulated" if bf16_autocast else "float32")
+    return f"{' + '.join(models)}; {precision}"
+
+
+def replaced_rows(zoo: pathlib.Path) -> list[dict]:
+    """The checkpoints that a new run replaced (zoo/<name>/replaced.json, scripts/zoo_new_run.py)."""
+    out = []
+    for log in sorted(zoo.glob("*/replaced.json")):
+        for r in json.loads(log.read_text(encoding="utf-8")):
+            out.append({**r, "name": log.parent.name})
     return out
 
 
@@ -157,8 +178,8 @@ def main(argv=None) -> int:
         "statistics exact; loaded back as float32). The harness records each checkpoint's "
         "sha256 (weights + sidecar) in every episode it evaluates.", "",
         "| checkpoint | task | variant | seed | step / trained | val L1 | val KL (nats) "
-        "| parameters | MiB | sha256 | code revision |",
-        "|---|---|---|---|---|---|---|---|---|---|---|"]
+        "| parameters | MiB | sha256 | code revision | trained on |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         lines.append(
             f"| `{r['path']}` | {r['task'] or '-'} | {r['variant']} | {r['seed']} "
@@ -166,7 +187,25 @@ def main(argv=None) -> int:
             f"| {fmt(r['val_l1'], '.4f')} | {fmt(r['val_kl'], '.4f')} "
             f"| {r['parameters'] / 1e6:.2f} M | {r['mib']:.1f} ({r['dtype']}"
             f"{'; = ' + r['same_weights_as'] + ', symlink' if r['same_weights_as'] else ''}) "
-            f"| `{r['sha256'][:12]}` | `{str(r['code_revision'])[:12]}` |")
+            f"| `{r['sha256'][:12]}` | `{str(r['code_revision'])[:12]}` | {r['cpu']} |")
+    unrecorded = sorted({r["name"] for r in table if r["cpu"] == "not recorded"})
+    if unrecorded:
+        lines += ["", f"Trained before the trainer recorded its CPU: {', '.join(unrecorded)} "
+                  "(2026-12-14/15; the zoo's notes of then name an Intel Xeon with AMX, bf16 autocast)."]
+    replaced = replaced_rows(zoo)
+    if replaced:
+        lines += ["", "## Replaced by a new run", "",
+                  "A run re-done on another kind of CPU is a new run (scripts/train_zoo.sh with NEW_RUN=1): "
+                  "its best and final replace every checkpoint of that name, whose identities stay here "
+                  "(zoo/<name>/replaced.json; the files are in git history) so that a result naming an "
+                  "old sha256 can be traced.", "",
+                  "| checkpoint | step / trained | val L1 | sha256 | weights sha256 | trained on | replaced |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in replaced:
+            lines.append(f"| `zoo/{r['name']}/{r['selection']}` | {r.get('step')} / {r.get('steps_trained')} "
+                         f"| {fmt(r.get('val_l1'), '.4f')} | `{r['sha256'][:12]}` | `{r['weights_sha256'][:12]}` "
+                         f"| {cpu_kind(r.get('host_cpus'), r.get('bf16_autocast'))} "
+                         f"| {r.get('replaced_at', '-')[:10]}: {r.get('why', '-')} |")
     datasets = sorted({r["dataset_hash"] for r in table if r["dataset_hash"]})
     total = sum(r["bytes"] for r in table)
     lines += ["", f"Training data content hashes: {', '.join(f'`{d}`' for d in datasets)}.", "",

@@ -35,3 +35,46 @@ def test_rows_for_best_and_final_and_an_evaluated_section_is_kept(tmp_path):
     assert text.index("## Reproduce") < text.index("\n".join(kept))        # kept as it was, at the end
     assert zoo_readme.main(["--zoo", str(zoo)]) == 0
     assert (zoo / "README.md").read_text() == text                          # idempotent
+
+
+def test_a_new_run_replaces_every_checkpoint_of_its_name_and_the_readme_keeps_their_identity(tmp_path):
+    """scripts/zoo_new_run.py (train_zoo.sh NEW_RUN=1): the committed best and final go together,
+    their sha256 stay in replaced.json and in the README's "Replaced by a new run" table."""
+    import json
+    import subprocess
+    import sys
+
+    from act_policy_node.core.checkpoint import checkpoint_sha256, export_checkpoint
+
+    zoo = tmp_path / "zoo"
+    old_run = train_tiny(tmp_path / "old").parent
+    folder = zoo / "cpu_encoder_s0"
+    for which in ("best", "final"):
+        src = old_run / which if (old_run / f"{which}.json").is_file() else old_run / "final"
+        export_checkpoint(src, folder / which, reproduce=["act-sim demos --task transfer_cube", f"old {which}"])
+    old = {w: checkpoint_sha256(folder / w) for w in ("best", "final")}
+    old_weights = {w: hashlib.sha256((folder / f"{w}.safetensors").read_bytes()).hexdigest() for w in old}
+    script = str(ROOT / "scripts/zoo_new_run.py")
+    done = subprocess.run([sys.executable, script, str(folder), "--why", "re-trained elsewhere"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert not list(folder.glob("*.safetensors")) and not list(folder.glob("b*.json"))
+    log = json.loads((folder / "replaced.json").read_text())
+    assert {r["selection"]: r["sha256"] for r in log} == old
+    assert {r["selection"]: r["weights_sha256"] for r in log} == old_weights
+    assert all(r["why"] == "re-trained elsewhere" and r["host_cpus"] for r in log)
+    again = subprocess.run([sys.executable, script, str(folder), "--why", "x"],
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and again.stderr.count("\n") == 1 and "no best.json" in again.stderr
+
+    new_run = train_tiny(tmp_path / "new", seed=1).parent
+    export_checkpoint(new_run / "final", folder / "final", reproduce=["act-sim demos --task transfer_cube", "new"])
+    assert zoo_readme.main(["--zoo", str(zoo)]) == 0
+    text = (zoo / "README.md").read_text()
+    replaced = text[text.index("## Replaced by a new run"):]
+    for which, sha in old.items():
+        assert f"| `zoo/cpu_encoder_s0/{which}` |" in replaced and f"`{sha[:12]}`" in replaced
+    assert "re-trained elsewhere" in replaced
+    row = next(line for line in text.splitlines() if line.startswith(f"| `{folder / 'final'}` |"))
+    model = json.loads((folder / "final.json").read_text())["provenance"]["host_cpus"][0]["model"]
+    assert row.endswith(f"| {zoo_readme.cpu_kind([{'model': model, 'native_bf16': True}], False)} |")
