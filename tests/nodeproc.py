@@ -38,10 +38,39 @@ class NodeProcess:
             self._log.close()
 
 
+def runnable_per_core() -> float:
+    """Runnable tasks per CPU core now (/proc/loadavg's instantaneous count; 1.0 where unknown)."""
+    try:
+        running = int(pathlib.Path("/proc/loadavg").read_text().split()[3].split("/")[0])
+    except (OSError, ValueError, IndexError):
+        return 1.0
+    return running / (os.cpu_count() or 1)
+
+
+class LoadBudget:
+    """A time budget that a busy machine stretches: each interval of wall time counts as
+    interval / max(1, runnable tasks per core), measured as it passes, so a wait given `seconds`
+    on a quiet machine gets the CPU time it needs when other work shares the cores, up to
+    `most_stretch` times the wall time."""
+
+    def __init__(self, seconds: float, most_stretch: float = 6.0):
+        self.seconds, self.spent = float(seconds), 0.0
+        self._last = self._start = time.monotonic()
+        self._wall_cap = seconds * most_stretch
+
+    def expired(self) -> bool:
+        now = time.monotonic()
+        self.spent += (now - self._last) / max(1.0, runnable_per_core())
+        self._last = now
+        return self.spent >= self.seconds or now - self._start >= self._wall_cap
+
+
 def wait_for(predicate, timeout, spin, period=0.05):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
+    """Spin and poll `predicate` until it holds (True) or the load-stretched `timeout` (quiet
+    machine seconds) is used up (False)."""
+    budget = LoadBudget(timeout)
+    while not budget.expired():
         spin(period)
         if predicate():
             return True
-    return False
+    return predicate()

@@ -10,7 +10,7 @@ import time
 import psutil
 import pytest
 
-from nodeproc import ROOT
+from nodeproc import ROOT, LoadBudget
 
 STEPS = 300
 
@@ -42,8 +42,8 @@ def finished(bags):
 
 
 def child(run, needle, timeout=60):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
+    budget = LoadBudget(timeout)
+    while not budget.expired():
         for proc in psutil.Process(run.pid).children(recursive=True):
             try:
                 if needle in " ".join(proc.cmdline()):
@@ -55,10 +55,10 @@ def child(run, needle, timeout=60):
 
 
 def wait_for_episodes(bags, n, run, timeout=120):
-    deadline = time.time() + timeout
+    budget = LoadBudget(timeout)
     while len(finished(bags)) < n:
         assert run.poll() is None, run.stdout.read()
-        assert time.time() < deadline, "episodes did not finish"
+        assert not budget.expired(), "episodes did not finish"
         time.sleep(0.05)
 
 

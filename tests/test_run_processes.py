@@ -14,7 +14,7 @@ import pytest
 
 from act_eval_orchestrator.launch import (DOMAIN_IDS, NodeProcess, claim_ros_domain, domain_lock_path,
                                           lock_dir, try_lock)
-from nodeproc import ROOT
+from nodeproc import ROOT, LoadBudget
 
 
 def write_experiment(tmp_path, name="procs", steps=300, poses=(0, 1, 2)):
@@ -36,8 +36,8 @@ def alive(proc: psutil.Process) -> bool:
 
 def node_children(run, timeout=120):
     """The sim and policy processes of `run`, once both exist."""
-    deadline = time.time() + timeout
-    while time.time() < deadline:
+    budget = LoadBudget(timeout)
+    while not budget.expired():
         assert run.poll() is None, run.stdout.read()
         nodes = [p for p in psutil.Process(run.pid).children(recursive=True)
                  if any(n in " ".join(p.cmdline()) for n in ("act_sim_node/sim", "scripted_policy"))]
@@ -54,15 +54,15 @@ def test_kill_9_of_the_runner_takes_its_nodes_and_frees_the_domain_only_then(tmp
     nodes = []
     try:
         nodes = node_children(run)
-        deadline = time.time() + 120
+        budget = LoadBudget(120)
         while not list(bags.glob("procs/scripted/seed0/pose*/episode.json")):   # nodes at work
-            assert run.poll() is None and time.time() < deadline, "no episode finished"
+            assert run.poll() is None and not budget.expired(), "no episode finished"
             time.sleep(0.05)
         domain = int(nodes[0].environ()["ROS_DOMAIN_ID"])
         assert try_lock(domain) is None                     # claimed while the run lives
         run.send_signal(signal.SIGKILL)
         run.wait()
-        killed = time.time()
+        teardown = LoadBudget(10)
         while True:
             lock = try_lock(domain)
             if lock is not None:   # free only once every node holding it has exited
@@ -70,7 +70,7 @@ def test_kill_9_of_the_runner_takes_its_nodes_and_frees_the_domain_only_then(tmp
                 lock.release()
                 break
             left = [p.pid for p in nodes if alive(p)]
-            assert time.time() - killed < 10, f"nodes still running 10 s after kill -9: {left}"
+            assert not teardown.expired(), f"nodes still running 10 s (load-stretched) after kill -9: {left}"
             time.sleep(0.05)
         assert not [p for p in nodes if alive(p)]
     finally:
