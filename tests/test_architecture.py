@@ -114,5 +114,6 @@ def test_the_rules_keep_the_layering():
             assert all(a.startswith("act_sim_node") for a in allowed), row
         if ".core" in row:
             assert ros_free, f"{row}: a core must be ROS-free"
-            assert all(".core" in a or a.endswith("contract.stamps") for a in allowed), row
+            # a core imports cores and the ROS-free rows of the contract only
+            assert all(".core" in a or (a in rules and rules[a][1]) for a in allowed), row
     assert not any(a.startswith("act_policy_node.training") for a in rules["act_policy_node"][0])

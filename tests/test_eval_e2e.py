@@ -110,6 +110,44 @@ def test_bags_read_with_the_mcap_library(experiment):
     assert counts["/joint_states"] == STEPS + 1 and counts["/joint_command"] == STEPS
 
 
+def test_bags_carry_what_ros2_bag_reads_distro_offered_qos_and_the_episode_identity(experiment):
+    """What `ros2 bag info` / `ros2 bag play` read: ros_distro jazzy (metadata.yaml and the
+    .mcap's own rosbag2 metadata record), each topic's offered QoS (latched observations and
+    commands, best-effort clock) and the episode's identity in custom_data, read back with the
+    mcap library (another implementation than the writer's) and with rosbags."""
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.interfaces import QosDurability, QosReliability
+    from rosbags.rosbag2 import Reader
+
+    tmp, _ = experiment
+    for d in episode_dirs(tmp):
+        record = json.loads((d / "episode.json").read_text())
+        info = yaml.safe_load((d / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        with open(next(d.glob("*.mcap")), "rb") as f:
+            reader = make_reader(f)
+            embedded = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
+            channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        assert len(embedded) == 1
+        inside = yaml.safe_load(embedded[0].metadata["serialized_metadata"])
+        for meta in (info, inside):
+            assert meta["ros_distro"] == "jazzy"
+            assert meta["custom_data"] == {
+                "experiment": "e2e", "experiment_hash": record["experiment_hash"], "arm": record["arm"],
+                "seed": str(record["seed"]), "pose_index": str(record["pose_index"]), "policy": "act",
+                "checkpoint_sha256": record["checkpoint_sha256"], "execution": record["execution"],
+                "success": "true" if record["success"] else "false"}
+        assert {"/joint_states", "/joint_command", "/camera/top/image_raw", "/harness/episode"} <= set(channels)
+        for topic in channels:   # every recorded topic is latched by its publisher
+            assert "durability: transient_local" in channels[topic].metadata["offered_qos_profiles"], topic
+        with Reader(d) as bag:
+            qos = {c.topic: c.ext.offered_qos_profiles for c in bag.connections}
+        for topic in ("/joint_states", "/camera/top/image_raw", "/reward", "/sim_state", "/harness/episode"):
+            assert [(q.depth, q.reliability, q.durability) for q in qos[topic]] == \
+                [(1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL)], topic
+        assert [(q.depth, q.durability) for q in qos["/joint_command"]] == [(100, QosDurability.TRANSIENT_LOCAL)]
+
+
 def test_rerun_skips_finished_and_redoes_missing_episodes(experiment):
     tmp, _ = experiment
     before = {d: (d / "episode.json").read_text() for d in episode_dirs(tmp)}
