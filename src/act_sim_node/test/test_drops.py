@@ -75,3 +75,34 @@ def test_drop_logs_of_two_severities_share_one_rclpy_logger():
         internal.drop("internal", "ValueError: ...")
     assert stale.counts == {"stale": 10} and rejections.counts == {"finished": 10}
     assert internal.counts == {"internal": 10}
+
+
+class RefusingLogger:
+    """Logger-like whose every line raises, as rclpy's does at a call site's second severity."""
+
+    def __getattr__(self, severity):
+        def refuse(line):
+            raise ValueError("Logger severity cannot be changed between calls.")
+        return refuse
+
+
+def test_a_logger_that_raises_costs_one_stderr_line_and_no_drop(capsys):
+    drops = DropLog(RefusingLogger(), severity="error")
+    for _ in range(100):
+        drops.drop("finished", "step 400")
+    assert drops.counts == {"finished": 100} and drops.log_failures == 3   # lines at 1, 10, 100
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "dropped finished: step 400" in err and "ValueError" in err
+
+
+def test_guard_survives_a_callback_that_raises_and_a_logger_that_raises():
+    from act_sim_node.contract.spin import guard
+
+    drops = DropLog(RefusingLogger(), severity="warning")
+
+    def callback(msg):
+        raise RuntimeError(f"bad {msg}")
+
+    guarded = guard(callback, drops, "callback error")
+    assert [guarded(i) for i in range(12)] == [None] * 12
+    assert drops.counts == {"callback error": 12}

@@ -11,11 +11,13 @@ when one call site logs at a second severity. A node's `get_logger()` is one obj
 DropLogs of one node that logged from the same line here at two severities (the sim: errors for
 rejected commands, warnings for stale ones) raised in the callback of whichever logged second,
 and `contract.spin.guard`, logging that drop from the same line, raised again and ended the
-node. Each severity therefore logs from a line of its own (`_EMIT`), whatever the DropLog.
+node. Each severity therefore logs from a line of its own (`_EMIT`), whatever the DropLog, and
+a logger that still raises costs one line on stderr, never the drop (`log_failures`).
 """
 from __future__ import annotations
 
 import collections
+import sys
 from typing import Callable, Dict
 
 
@@ -73,6 +75,8 @@ class DropLog:
         self._logger, self._what, self.severity = logger, what, severity
         self._emit = _EMIT[severity]
         self.counts: Dict[str, int] = collections.Counter()
+        #: Log lines the logger raised on (written once to stderr instead; counts stay exact).
+        self.log_failures = 0
 
     def drop(self, kind: str, detail: str = "") -> None:
         """Count one drop of `kind`; `detail` (this message's specifics) goes into the log line.
@@ -81,8 +85,15 @@ class DropLog:
         n = self.counts[kind]
         if _is_power_of_ten(n):
             detail = detail if len(detail) <= 300 else detail[:300] + "..."
-            self._emit(self._logger, f"{self._what} {kind}{': ' + detail if detail else ''} "
-                                     f"[{kind}: {n} so far; logged at 1, 10, 100, ...]")
+            line = (f"{self._what} {kind}{': ' + detail if detail else ''} "
+                    f"[{kind}: {n} so far; logged at 1, 10, 100, ...]")
+            try:
+                self._emit(self._logger, line)
+            except Exception as exc:  # noqa: BLE001  (a failing logger must not end the node)
+                self.log_failures += 1
+                if self.log_failures == 1:
+                    print(f"{line} (the logger raised {type(exc).__name__}: {str(exc)[:200]}; "
+                          "later lines it refuses are counted only)", file=sys.stderr, flush=True)
 
     @property
     def total(self) -> int:
