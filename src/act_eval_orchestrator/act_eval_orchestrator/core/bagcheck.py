@@ -16,6 +16,7 @@ import hashlib
 import json
 import os
 import pathlib
+import stat
 from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -106,18 +107,78 @@ def check_storage(bag_dir, bag_name: Optional[str]) -> Tuple[Optional[Dict[str, 
 
 def _compressed_chunks(path: pathlib.Path) -> Optional[str]:
     """Why the MCAP file's chunks are not as the harness writes them (uncompressed, listed in
-    the summary), read from the summary section only: no chunk is decompressed."""
+    the summary), read from the summary section and the data section's record headers: no
+    chunk is decompressed."""
     from mcap.reader import make_reader
 
     try:
-        with open(path, "rb") as f:
+        with _open_regular(path) as f:
             summary = make_reader(f).get_summary()
+            if summary is None:
+                return "no MCAP summary section"
+            kinds = sorted({c.compression for c in summary.chunk_indexes if c.compression})
+            return f"chunks compressed with {', '.join(kinds)}" if kinds else _data_section_problem(f)
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
     except Exception as exc:  # noqa: BLE001  (the mcap reader raises many types for bad bytes)
         return f"no readable MCAP summary ({type(exc).__name__})"
-    if summary is None:
-        return "no MCAP summary section"
-    kinds = sorted({c.compression for c in summary.chunk_indexes if c.compression})
-    return f"chunks compressed with {', '.join(kinds)}" if kinds else None
+
+
+def _open_regular(path: pathlib.Path):
+    """`path` opened for binary reading without blocking or following a link; OSError if it is
+    (by now) not a regular file."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
+    f = os.fdopen(fd, "rb")
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        f.close()
+        raise OSError(f"{path.name} is not a regular file")
+    return f
+
+
+#: MCAP record opcodes and sizes (https://mcap.dev/spec) used by `_data_section_problem`.
+_MCAP_MAGIC_BYTES, _MCAP_FOOTER_BYTES, _MCAP_CHUNK = 8, 1 + 8 + 20, 0x06
+#: Records in one data section at most: a harness bag has one chunk per ~1 MiB of messages plus
+#: one message index per topic and chunk, far below this.
+MAX_DATA_RECORDS = 1_000_000
+
+
+def _data_section_problem(f) -> Optional[str]:
+    """Why the MCAP data section of the open file `f` (from the magic to the summary the
+    footer names, the bytes rosbags reads) is not as the harness writes it: a chunk record
+    declaring a compression (rosbags inflates chunks in memory, whatever the summary lists), a
+    chunk whose sizes disagree, or records that do not tile the section. Reads only each
+    record's 9-byte header and each chunk's 40-byte head and compression name; nothing is
+    decompressed."""
+    size = os.fstat(f.fileno()).st_size
+    f.seek(size - _MCAP_MAGIC_BYTES - _MCAP_FOOTER_BYTES)
+    footer = f.read(_MCAP_FOOTER_BYTES)
+    summary_start = int.from_bytes(footer[9:17], "little")
+    end = summary_start or size - _MCAP_MAGIC_BYTES - _MCAP_FOOTER_BYTES
+    offset, records = _MCAP_MAGIC_BYTES, 0
+    while offset < end:
+        records += 1
+        if records > MAX_DATA_RECORDS:
+            return f"more than {MAX_DATA_RECORDS} records in the MCAP data section"
+        f.seek(offset)
+        head = f.read(9 + 32)
+        if len(head) < 9:
+            break
+        length = int.from_bytes(head[1:9], "little")
+        if head[0] == _MCAP_CHUNK:
+            if len(head) < 9 + 32:
+                break
+            uncompressed = int.from_bytes(head[25:33], "little")
+            name_bytes = int.from_bytes(head[37:41], "little")
+            if name_bytes:
+                name = f.read(min(name_bytes, 32)).decode("utf-8", "replace")
+                return f"a chunk at byte {offset} compressed with {name!r}"
+            compressed = int.from_bytes(f.read(8), "little")
+            if length < 40 or compressed != uncompressed or compressed > length - 40:
+                return f"the chunk at byte {offset} declares {uncompressed} bytes in a {length}-byte record"
+        offset += 9 + length
+    if offset != end:
+        return f"MCAP records overrun the data section (byte {offset}, the summary starts at {end})"
+    return None
 
 
 def read_episode_bag(bag_dir, keep_images: bool = False) -> Dict[str, Any]:
