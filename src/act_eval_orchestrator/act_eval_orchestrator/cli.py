@@ -8,7 +8,7 @@
     act-eval report bags/NAME [bags/OTHER ...] [--out OUTDIR [--force]] [--compare ARM_A ARM_B]
     act-eval conditions bags/A bags/B ... --out OUTDIR [--force] [--compare ARM_A ARM_B]
     act-eval audit bags/NAME [--repolicy]          # exit 0: every bag passes, 1: problems
-    act-eval replay BAG (--video out.mp4 | --publish) [--rate 1.0]
+    act-eval replay BAG (--video out.mp4 | --publish [--max-gap 1.0]) [--rate 1.0]
     act-eval plan bags/NAME --effect 0.05 [--power 0.8]   # or --baseline P --seed-sd S
 
 Errors (bad config, existing output, nothing to report) print one line and exit with status 2.
@@ -135,10 +135,19 @@ def _cmd_replay(args) -> int:
               f"{result['stored_mismatches']} stored images differing from their recorded hash "
               f"or the re-rendered frame)")
         return 0 if not (result["hash_mismatches"] or result["stored_mismatches"]) else 1
-    from .republish import republish_bag
+    from .republish import Terminated, republish_bag
 
-    counts = republish_bag(args.bag, rate=args.rate, wait_for_subscribers_s=args.wait_for_subscriber)
-    print(f"{args.bag}: republished {sum(counts.values())} messages on {len(counts)} topics")
+    try:
+        result = republish_bag(args.bag, rate=args.rate, wait_for_subscribers_s=args.wait_for_subscriber,
+                               max_gap_s=args.max_gap)
+    except KeyboardInterrupt as exc:   # the node and its ROS context are shut down by now
+        name, code = ("SIGTERM", 143) if isinstance(exc, Terminated) else ("SIGINT", 130)
+        print(f"act-eval replay: stopped by {name}; the ROS node is shut down", file=sys.stderr)
+        return code
+    counts = result["counts"]
+    shortened = (f", {result['gaps_shortened']} gap(s) longer than {args.max_gap:g} s shortened to it"
+                 if result["gaps_shortened"] else "")
+    print(f"{args.bag}: republished {sum(counts.values())} messages on {len(counts)} topics{shortened}")
     return 0
 
 
@@ -241,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--wait-for-subscriber", type=float, default=2.0, metavar="S",
                         help="--publish: wait up to S seconds for a first subscriber before playing "
                              "(discovery in a busy ROS domain can take longer than the default 2)")
+    replay.add_argument("--max-gap", type=float, default=1.0, metavar="S",
+                        help="--publish: wait at most S seconds between two messages (longer recorded "
+                             "gaps, after --rate, are shortened to S and counted; default 1)")
     replay.set_defaults(handler=_cmd_replay)
 
     from .plan import add_plan_parser   # `plan` lives in plan.py (issue 12)

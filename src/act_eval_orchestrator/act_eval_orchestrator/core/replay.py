@@ -8,6 +8,7 @@ with arm, seed, pose, step and reward stage. Every frame of every step is also r
 checked against the frame hashes in episode.json (rendering is deterministic, so they match),
 and every stored image against both its recorded hash and the re-rendered frame, so a bag
 with a painted-over image is reported, not shown as if it were the episode.
+`check_publishable` and `playback_wait_s` are the ROS-free parts of `--publish` (republish.py).
 """
 from __future__ import annotations
 
@@ -33,6 +34,28 @@ def load_episode(bag_dir) -> Dict[str, Any]:
     if problems:
         raise ValueError(f"{bag_dir}: {problems[0][1]}")
     return episode
+
+
+def check_publishable(bag_dir) -> Dict[str, Any]:
+    """The episode record of a bag folder that `act-eval replay --publish` may republish: the
+    audit's storage checks pass (`load_episode`: regular files, uncompressed MCAP, metadata as
+    the harness writes it) and every message deserializes and carries a step of the contract
+    (`read_episode_bag`, the audit's reader). ValueError (one line) otherwise."""
+    episode = load_episode(bag_dir)
+    try:
+        rec = read_episode_bag(bag_dir)
+    except BagReadError as exc:
+        raise ValueError(f"{bag_dir}: {exc}") from None
+    if rec["bad"]:
+        more = f" (and {len(rec['bad']) - 1} more)" if len(rec["bad"]) > 1 else ""
+        raise ValueError(f"{bag_dir}: corrupt message {rec['bad'][0]}{more}; nothing republished")
+    return episode
+
+
+def playback_wait_s(gap_ns: int, rate: float, max_gap_s: float) -> float:
+    """Seconds to wait between two messages logged `gap_ns` ns apart, played at `rate` (2.0 =
+    twice as fast): gap / 1e9 / rate, clamped to [0, max_gap_s]."""
+    return min(max(gap_ns, 0) / 1e9 / rate, max_gap_s)
 
 
 class StateRenderer:
