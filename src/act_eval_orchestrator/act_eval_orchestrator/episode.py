@@ -12,8 +12,11 @@ import json
 import time
 from typing import List, Optional
 
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter as RclpyParameter
 from std_srvs.srv import Trigger
 
 from act_sim_node.contract import stamps
@@ -54,6 +57,7 @@ class Controller:
         self.param_client = recorder.create_client(SetParameters, f"/{sim_node_name}/set_parameters")
         #: The episode id of the sim's last answered reset (None: none yet).
         self.last_episode_id: Optional[int] = None
+        self._clients = {}
 
     def _call(self, client, request, timeout_s: float, try_s: float = 2.0):
         """Call a service, retrying every `try_s` seconds until `timeout_s`: right after a
@@ -69,6 +73,45 @@ class Controller:
                 return future.result()
             client.remove_pending_request(future)
         raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
+
+    def _call_once(self, client, request, timeout_s: float):
+        """One call of a service that must not be repeated (a lifecycle transition)."""
+        deadline = time.monotonic() + timeout_s
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise EpisodeFailed(f"service {client.srv_name} is not offered")
+        future = client.call_async(request)
+        while not future.done() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        if not future.done() or future.result() is None:
+            client.remove_pending_request(future)
+            raise EpisodeFailed(f"service {client.srv_name} did not answer within {timeout_s} s")
+        return future.result()
+
+    def _client(self, srv_type, name: str):
+        key = (srv_type, name)
+        if key not in self._clients:
+            self._clients[key] = self.recorder.create_client(srv_type, name)
+        return self._clients[key]
+
+    def set_node_parameters(self, node: str, params: dict, timeout_s: float = 30.0) -> None:
+        """Set parameters of node `node` (its /<node>/set_parameters); EpisodeFailed on refusal."""
+        request = SetParameters.Request(parameters=[RclpyParameter(k, value=v).to_parameter_msg()
+                                                    for k, v in params.items()])
+        results = self._call(self._client(SetParameters, f"/{node}/set_parameters"), request, timeout_s).results
+        refused = [f"{k}: {r.reason}" for k, r in zip(params, results, strict=False) if not r.successful]
+        if refused or len(results) != len(params):
+            raise EpisodeFailed(f"{node} refused parameters: {'; '.join(refused) or 'no answer for some'}")
+
+    def change_state(self, node: str, transition: str, timeout_s: float = 600.0) -> None:
+        """Lifecycle transition `transition` ("configure", "activate", "deactivate", "cleanup")
+        of managed node `node`; EpisodeFailed if it does not succeed. A configure loads a
+        checkpoint (and may compile it), hence the long default."""
+        ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+               "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
+        reply = self._call_once(self._client(ChangeState, f"/{node}/change_state"),
+                                ChangeState.Request(transition=Transition(id=ids[transition])), timeout_s)
+        if not reply.success:
+            raise EpisodeFailed(f"{node}: lifecycle transition {transition} failed (its log says why)")
 
     def spin_once(self, timeout_s: float = 0.05) -> None:
         self.executor.spin_once(timeout_sec=timeout_s)

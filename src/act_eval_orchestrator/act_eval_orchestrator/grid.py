@@ -117,6 +117,11 @@ def _checkpoint_sha256_cached(path: str, version: tuple) -> str:
     return checkpoint_sha256(path)
 
 
+#: "lifecycle" (default): a policy process is reconfigured for the next (arm, seed) where it
+#: can be (NodeManager.use); "restart": a new process for each, as before lifecycle nodes.
+SWAP_ENV = "ACT_POLICY_SWAP"
+
+
 class NodeManager:
     """The sim process and the current policy process of a run, (re)started on demand; each
     node holds the run's domain lock (`hold`) and dies with this process."""
@@ -140,6 +145,11 @@ class NodeManager:
         #: those of a killed node that a live process still mapped when it died (this
         #: process's recorder reads from them) are left then, and removed at close.
         self.remembered_shm: set = set()
+        #: The running policy process's kind, parameters and environment (for swaps).
+        self.policy_kind, self.policy_params, self.policy_env = None, {}, {}
+        #: Lifecycle swaps done / failed (then a new process served), and each swap's seconds.
+        self.swaps = self.failed_swaps = 0
+        self.swap_seconds: List[float] = []
 
     @property
     def step_timeout_s(self) -> float:
@@ -154,8 +164,44 @@ class NodeManager:
     def processes(self) -> List[NodeProcess]:
         return [p for p in (self.sim, self.policy) if p is not None]
 
-    def use(self, arm_name: str, seed: int) -> None:
-        """Make sure the sim runs and the policy process serves (arm, seed)."""
+    def _policy_launch(self, arm_name: str, seed: int):
+        """(policy kind, node parameters, environment) of (arm, seed)'s policy node."""
+        arm = self.arms[arm_name]
+        kind = policy_kind(arm.policy)
+        params = kind.node_params(arm, seed, self.cfg.task, self.steps)
+        env = self.env
+        if kind.reads_images and self.cfg.image_period_steps != 1:
+            params["image_period_steps"] = self.cfg.image_period_steps
+        if kind.needs_checkpoint:     # a torch policy: its kernels are the experiment's profile
+            params["numerics"] = self.cfg.numerics
+            env = numerics.environment(self.cfg.numerics, self.env)
+        return kind, params, env
+
+    def _swap(self, controller, kind, params: Dict[str, object]) -> None:
+        """Serve new parameters from the running policy process through its lifecycle:
+        deactivate, cleanup, set the changed parameters, configure (loads), activate."""
+        changed = {k: v for k, v in params.items() if self.policy_params.get(k) != v}
+        started = time.monotonic()
+        controller.change_state(kind.node_name, "deactivate")
+        controller.change_state(kind.node_name, "cleanup")
+        controller.set_node_parameters(kind.node_name, changed)
+        controller.change_state(kind.node_name, "configure")
+        controller.change_state(kind.node_name, "activate")
+        self.swap_seconds.append(time.monotonic() - started)
+
+    def _can_swap(self, kind, params: Dict[str, object], env: Dict[str, str]) -> bool:
+        if self.policy is None or not self.policy.alive() or os.environ.get(SWAP_ENV, "lifecycle") != "lifecycle":
+            return False
+        if not kind.reconfigurable or kind.executable != self.policy_kind.executable or env != self.policy_env:
+            return False
+        changed = {k for k in set(params) | set(self.policy_params) if params.get(k) != self.policy_params.get(k)}
+        return changed <= set(kind.reconfigurable) and set(params) == set(self.policy_params)
+
+    def use(self, arm_name: str, seed: int, controller=None) -> None:
+        """Make sure the sim runs and the policy process serves (arm, seed): a running policy
+        process of the same kind is reconfigured through its lifecycle when only its
+        `reconfigurable` parameters differ (with `controller`, and unless $ACT_POLICY_SWAP is
+        "restart"); otherwise, or if that fails, a new process is started."""
         if self.sim is None:
             self.sim = NodeProcess("act_sim_node", "sim", {
                 "config": str(resolve_path(self.cfg.sim_config)), **self.cfg.sim_overrides(),
@@ -165,20 +211,21 @@ class NodeManager:
             self.starts += 1
             self.fresh = True
         if self.current != (arm_name, seed):
+            kind, params, env = self._policy_launch(arm_name, seed)
+            if controller is not None and self._can_swap(kind, params, env):
+                try:
+                    self._swap(controller, kind, params)
+                    self.swaps += 1
+                    self.policy_params, self.current, self.fresh = params, (arm_name, seed), True
+                    return
+                except EpisodeFailed:   # its log tells why; a new process serves it instead
+                    self.failed_swaps += 1
             if self.policy is not None:
                 self.policy.stop()
-            arm = self.arms[arm_name]
-            kind = policy_kind(arm.policy)
-            params = kind.node_params(arm, seed, self.cfg.task, self.steps)
-            env = self.env
-            if kind.reads_images and self.cfg.image_period_steps != 1:
-                params["image_period_steps"] = self.cfg.image_period_steps
-            if kind.needs_checkpoint:     # a torch policy: its kernels are the experiment's profile
-                params["numerics"] = self.cfg.numerics
-                env = numerics.environment(self.cfg.numerics, self.env)
             self.policy = NodeProcess("act_policy_node", kind.executable, params,
                                       self.logs / f"{arm_name}_seed{seed}.{self.starts}.log", env,
                                       hold=self.hold)
+            self.policy_kind, self.policy_params, self.policy_env = kind, params, env
             self.starts += 1
             self.fresh = True
             self.current = (arm_name, seed)
@@ -289,7 +336,7 @@ class CellRunner:
         for attempt in range(1, MAX_EPISODE_ATTEMPTS + 1):
             try:
                 if not self.attach:
-                    nodes.use(e.arm, e.seed)
+                    nodes.use(e.arm, e.seed, self.controller)
                 first_step_s = nodes.step_timeout_s
                 data = run_episode(self.controller, pose, self.steps, nodes.processes,
                                    first_step_timeout_s=first_step_s, on_connected=nodes.remember_shm)

@@ -26,6 +26,15 @@ No message can end or wedge it:
   watchdog restarts the run, while a failure caused by a hostile message does not end the node.
 
 Every drop is counted per kind in `drops.counts` and logged once per kind (and at 10, 100, ...).
+
+It is a managed (lifecycle) node: `configure` runs the subclass's `configure_controller()`
+(read the parameters, load and warm up a checkpoint) and advertises `joint_command`;
+`activate` starts answering, joining the running episode as at start; `deactivate` stops
+answering and forgets the followed episode; `cleanup` runs `cleanup_controller()`. With the
+parameter `autostart` (default true) the node configures and activates itself at start, so
+`ros2 run` gives a node that answers at once, and a configuration error ends it with one line
+and exit code 2 as before; with `autostart:=false` it waits, unconfigured, for a manager
+(`act-eval run` swaps checkpoints this way: docs/interfaces.md, Managed policy nodes).
 """
 from __future__ import annotations
 
@@ -34,7 +43,7 @@ import traceback
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray, Int32MultiArray
 
@@ -60,16 +69,27 @@ def _new_slot() -> dict:
     return {"images": {}}
 
 
-class LockstepController(Node):
-    """Base class: subclasses implement `reset_episode()` and `compute_command(...)`."""
+class LockstepController(LifecycleNode):
+    """Base class: subclasses implement `reset_episode()` and `compute_command(...)`, and may
+    implement `configure_controller()` / `cleanup_controller()`."""
 
     def __init__(self, name: str, cameras: Sequence[str] = (), want_sim_state: bool = False,
-                 command_publisher: bool = True):
-        """`command_publisher=False`: the subclass calls `create_command_publisher()` itself once
-        it can answer (e.g. after loading and compiling a checkpoint), so that a recorder, which
-        waits until every recorded topic has a publisher, starts an episode only then."""
+                 start: bool = True):
+        """`start=False`: the subclass calls `start()` at the end of its own __init__, once it
+        has declared the parameters its `configure_controller()` reads. `joint_command` is
+        advertised at the first successful configure, once the policy can answer (a checkpoint
+        loaded and compiled), so that a recorder, which waits until every recorded topic has
+        a publisher, starts an episode only then."""
         super().__init__(name)
         self.cameras = []
+        self._camera_subscriptions = set()
+        #: Answering only while the lifecycle state is active.
+        self.active = False
+        #: The exception of the last failed configure (None: it succeeded or none ran).
+        self.configure_error: Optional[BaseException] = None
+        #: Messages ignored because the node was not active.
+        self.ignored_inactive = 0
+        self._autostarting = False
         self._pending: Dict[Key, dict] = {}   # keys the episode rule accepts
         self._outside: Dict[Key, dict] = {}   # other keys, kept aside (at most MAX_OUTSIDE_KEYS)
         self._answered: Optional[Key] = None  # last key answered (or seen done) ...
@@ -89,30 +109,85 @@ class LockstepController(Node):
         self.timing = process_timing("policy")
         self._subscribe(JointState, "joint_states", self._on_joint_states)
         self._subscribe(Int32MultiArray, "reward", self._on_reward)
-        self.add_camera_subscriptions(cameras)
+        self.await_cameras(cameras)
         if want_sim_state:
             self._subscribe(Float64MultiArray, "sim_state", self._on_sim_state)
         self.pub_command = None
-        if command_publisher:
-            self.create_command_publisher()
         self.create_timer(RESYNC_AFTER_S / 4, guard(self._resync_if_quiet, self.drops, "internal error (resync)"))
+        if start:
+            self.start()
 
-    def create_command_publisher(self) -> None:
-        """Advertise `joint_command` (once)."""
+    def start(self) -> None:
+        """Declare `autostart` and, if true, configure and activate now; a failed configure
+        then raises its exception (spin_node: one line, exit code 2)."""
+        if self.declare_parameter("autostart", True).value:
+            self._autostarting = True   # the error is raised, not logged: one line (spin_node)
+            try:
+                configured = self.trigger_configure()
+            finally:
+                self._autostarting = False
+            if configured != TransitionCallbackReturn.SUCCESS:
+                raise self.configure_error or RuntimeError("configure failed")
+            self.trigger_activate()
+
+    # Lifecycle ------------------------------------------------------------------------------
+    def configure_controller(self) -> None:
+        """Subclass hook of `configure`: read the parameters and get ready to answer (raise
+        ValueError / FileNotFoundError with a one-line message if they are unusable)."""
+
+    def cleanup_controller(self) -> None:
+        """Subclass hook of `cleanup`: let go of what configure made."""
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.configure_error = None
+        try:
+            self.configure_controller()
+        except Exception as exc:  # a bad parameter or checkpoint: the node stays unconfigured
+            self.configure_error = exc
+            if not self._autostarting:
+                self.get_logger().error(f"configure failed: {' '.join(str(exc).split())[:500]}")
+            return TransitionCallbackReturn.FAILURE
         if self.pub_command is None:
             self.pub_command = self.create_publisher(JointState, "joint_command", COMMAND_QOS)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._forget_episode()
+        self.active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._forget_episode()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.cleanup_controller()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def _forget_episode(self) -> None:
+        """Follow no episode: the next complete observation is joined, as at start."""
+        self._pending.clear()
+        self._outside.clear()
+        self._answered = self._episode = None
+        self._progress_at = time.monotonic()
 
     def _subscribe(self, msg_type, topic: str, callback) -> None:
         self.create_subscription(msg_type, topic, guard(callback, self.drops, f"internal error ({topic})"),
                                  CONTROLLER_QOS)
 
-    def add_camera_subscriptions(self, cameras: Sequence[str]) -> None:
-        """Also wait for these cameras' images before answering a step."""
+    def await_cameras(self, cameras: Sequence[str]) -> None:
+        """Wait for exactly these cameras' images before answering a step (subscribing to any
+        not subscribed yet; a camera no longer awaited keeps its subscription, unread)."""
         for cam in cameras:
-            if cam in self.cameras:
-                continue
-            self.cameras.append(cam)
-            self._subscribe(Image, f"camera/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m))
+            if cam not in self._camera_subscriptions:
+                self._camera_subscriptions.add(cam)
+                self._subscribe(Image, f"camera/{cam}/image_raw", lambda m, c=cam: self._on_image(c, m))
+        self.cameras = list(dict.fromkeys(cameras))
 
     @property
     def refused_messages(self) -> int:
@@ -205,6 +280,9 @@ class LockstepController(Node):
         self._fill(key, "sim_state", "sim_state", state, received)
 
     def _fill(self, key: Optional[Key], topic: str, field, value, received_ns: int = 0) -> None:
+        if not self.active:
+            self.ignored_inactive += 1
+            return
         if self.timing.enabled:
             self.timing.mark(f"policy received {topic}", key, received_ns)
             self.timing.add("policy read messages", key, now_ns() - received_ns)
@@ -250,6 +328,8 @@ class LockstepController(Node):
     def _resync_if_quiet(self) -> None:
         """Follow the smallest complete key kept aside once the followed episode was quiet for
         RESYNC_AFTER_S after that key completed."""
+        if not self.active:
+            return
         now = time.monotonic()
         self._report_missing_images(now)
         ready = [k for k, s in self._outside.items() if "completed_at" in s

@@ -17,7 +17,9 @@ waits for them only there; refused unless it divides the policy's query period);
 (portable | native, default $ACT_NUMERICS or portable: the float32 kernels, core/numerics.py;
 applied before torch is loaded, which this module therefore imports only then, and checked
 against what the libraries report before the node serves).
-A bad checkpoint or setting: one line, exit 2.
+A bad checkpoint or setting: one line, exit 2. Managed (lifecycle) with `autostart:=false`:
+configure loads the checkpoint the parameters name then, cleanup lets it go, so one process
+serves checkpoint after checkpoint (numerics stays the process's).
 """
 from __future__ import annotations
 
@@ -31,55 +33,65 @@ from .lockstep import LockstepController
 
 class ActPolicyNode(LockstepController):
     def __init__(self):
-        # camera subscriptions follow once the checkpoint is read, the command publisher once
-        # the policy can answer: the runner's recorder starts an episode only then
-        super().__init__("act_policy", command_publisher=False)
-        profile = self.declare_parameter("numerics", numerics.requested_profile()).value
-        numerics.apply(profile)      # before torch loads its kernels
+        super().__init__("act_policy", start=False)
+        self.profile = self.declare_parameter("numerics", numerics.requested_profile()).value
+        numerics.apply(self.profile)      # before torch loads its kernels: once per process
+        self.declare_parameter("checkpoint", "")
+        for name, default in ExecutionConfig().to_ros_params().items():
+            self.declare_parameter(name, default)
+        self.declare_parameter("device", "cpu")
+        self.declare_parameter("num_threads", 1)
+        self.declare_parameter("torch_compile", "eager")
+        self.declare_parameter("image_period_steps", 1)
+        self.policy = None
+        self._timing_key = None
+        self.start()
+
+    def configure_controller(self) -> None:
+        """Load, check and warm up the checkpoint the parameters name (one-line errors)."""
         import torch
 
         from .core.checkpoint import CheckpointError
         from .core.policy_loader import load_policy
 
-        checkpoint = self.declare_parameter("checkpoint", "").value
-        execution = ExecutionConfig.from_ros_params(
-            {name: self.declare_parameter(name, default).value
-             for name, default in ExecutionConfig().to_ros_params().items()})
-        device = self.declare_parameter("device", "cpu").value
-        threads = self.declare_parameter("num_threads", 1).value
-        torch_compile = self.declare_parameter("torch_compile", "eager").value
-        image_period = self.declare_parameter("image_period_steps", 1).value
+        value = lambda name: self.get_parameter(name).value   # noqa: E731
+        if value("numerics") != self.profile:
+            raise ValueError(f"parameter numerics: {value('numerics')!r} after the process started with "
+                             f"{self.profile!r}; the float32 kernels are chosen once per process (start a new node)")
+        checkpoint = value("checkpoint")
+        execution = ExecutionConfig.from_ros_params({name: value(name) for name in ExecutionConfig().to_ros_params()})
         if not checkpoint:
             raise CheckpointError("parameter 'checkpoint' is required (path of a checkpoint stem "
                                   "or of a LeRobot pretrained_model folder)")
         try:
-            torch.set_num_threads(check_num_threads(threads))
-            check_torch_compile(torch_compile)
+            torch.set_num_threads(check_num_threads(value("num_threads")))
+            check_torch_compile(value("torch_compile"))
         except ValueError as exc:
             raise ValueError(f"parameter {exc}") from None
-        self.execution = execution
-        self.policy = load_policy(checkpoint, execution=execution, device=device)  # ours or LeRobot's
+        policy = load_policy(checkpoint, execution=execution, device=value("device"))  # ours or LeRobot's
+        image_period = value("image_period_steps")
         try:
-            self.policy.check_image_period(image_period)
+            policy.check_image_period(image_period)
         except ValueError as exc:
             raise ValueError(f"parameter {exc}") from None
-        self.image_period_steps = image_period
-        self.policy.compile_model(torch_compile)    # before the first step arrives
-        self.kernels = numerics.check(profile)
-        self.add_camera_subscriptions(self.policy.camera_names)
-        self.create_command_publisher()
-        self._timing_key = None
+        policy.compile_model(value("torch_compile"))    # before the first step arrives
+        self.kernels = numerics.check(self.profile)
+        self.execution, self.policy, self.image_period_steps = execution, policy, image_period
+        self.await_cameras(policy.camera_names)
         if self.timing.enabled:  # split `compute` into the model query and the rest
-            self.policy.model_query = self._timed(self.policy.model_query)
+            policy.model_query = self._timed(policy.model_query)
         self.get_logger().info(
-            f"serving {checkpoint} (sha256 {self.policy.sha256[:12]}, variant "
-            f"{self.policy.config.variant}) with {execution.mode} (n_action_steps "
+            f"serving {checkpoint} (sha256 {policy.sha256[:12]}, variant "
+            f"{policy.config.variant}) with {execution.mode} (n_action_steps "
             f"{execution.n_action_steps}, ensemble_k {execution.ensemble_k}); "
-            f"cameras {self.policy.camera_names} (every {image_period} step(s)); "
+            f"cameras {policy.camera_names} (every {image_period} step(s)); "
             f"num_threads {torch.get_num_threads()}; "
-            f"torch_compile {self.policy.torch_compile}; numerics {profile} (torch "
+            f"torch_compile {policy.torch_compile}; numerics {self.profile} (torch "
             f"{self.kernels['torch_cpu_capability']}, oneDNN {self.kernels['onednn_isa']}, MKL CNR "
             f"{self.kernels['mkl_cnr']})")
+
+    def cleanup_controller(self) -> None:
+        self.policy = None
 
     def _timed(self, predict_chunk):
         def timed_predict_chunk(*args, **kwargs):

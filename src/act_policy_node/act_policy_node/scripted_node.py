@@ -21,13 +21,26 @@ from .lockstep import LockstepController
 
 class ScriptedPolicyNode(LockstepController):
     def __init__(self):
-        super().__init__("scripted_policy", cameras=(), want_sim_state=True)
-        self.task = self.declare_parameter("task", task_names()[0]).value
-        default_steps = get_task(self.task).episode_length_steps   # ValueError: unknown task
-        self.horizon_steps = int(self.declare_parameter("episode_length_steps", default_steps).value)
-        self.policy = ScriptedPolicy(self.task, self.horizon_steps)
+        super().__init__("scripted_policy", cameras=(), want_sim_state=True, start=False)
+        self.declare_parameter("task", task_names()[0])
+        self.declare_parameter("episode_length_steps", 0)   # 0: the task's episode length
+        self.policy = None
         self.planned = False
-        self.get_logger().info(f"scripted {self.task} policy ready")
+        self.start()
+
+    def configure_controller(self) -> None:
+        task = self.get_parameter("task").value
+        default_steps = get_task(task).episode_length_steps   # ValueError: unknown task
+        steps = self.get_parameter("episode_length_steps").value
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"parameter episode_length_steps: {steps!r} is not a step count >= 0 "
+                             f"(0: the task's {default_steps})")
+        self.horizon_steps = steps or default_steps
+        self.task, self.policy = task, ScriptedPolicy(task, self.horizon_steps)
+        self.get_logger().info(f"scripted {self.task} policy ready ({self.horizon_steps} steps)")
+
+    def cleanup_controller(self) -> None:
+        self.policy = None
 
     def reset_episode(self) -> None:
         self.planned = False

@@ -45,6 +45,9 @@ class PolicyKind:
             checked against the union over the kinds).
         reads_images: its policy reads camera images, so its node takes the experiment's
             `image_period_steps` (and refuses one its queries do not fit).
+        node_name: the ROS node name of its executable (its lifecycle services live under it).
+        reconfigurable: the node parameters a lifecycle swap may change (deactivate, cleanup,
+            set them, configure, activate) instead of starting a new process; () = never.
     """
 
     name: str
@@ -55,6 +58,8 @@ class PolicyKind:
     make_repolicy: Callable[..., Any]
     recorded_executions: Tuple[str, ...]
     reads_images: bool = False
+    node_name: str = ""
+    reconfigurable: Tuple[str, ...] = ()
 
     def checkpoint(self, arm, seed: int) -> Optional[str]:
         """The checkpoint path (as written in the config) of (arm, seed); None if none needed."""
@@ -132,9 +137,13 @@ def _scripted_repolicy(arm, seed: int, task: str, steps: int, root=None) -> Scri
 #: Every policy kind by name.
 POLICY_KINDS: Dict[str, PolicyKind] = {
     "act": PolicyKind("act", "policy", True, _act_params, lambda arm: arm.execution_config.mode, _act_repolicy,
-                      recorded_executions=EXECUTION_MODES, reads_images=True),
+                      recorded_executions=EXECUTION_MODES, reads_images=True, node_name="act_policy",
+                      # the checkpoint and its execution; numerics, device, threads and
+                      # torch_compile are the process's (a new process when they change)
+                      reconfigurable=("checkpoint", "execution", "n_action_steps", "ensemble_k")),
     "scripted": PolicyKind("scripted", "scripted_policy", False, _scripted_params,
-                           lambda arm: "scripted", _scripted_repolicy, recorded_executions=("scripted",)),
+                           lambda arm: "scripted", _scripted_repolicy, recorded_executions=("scripted",),
+                           node_name="scripted_policy", reconfigurable=("task", "episode_length_steps")),
 }
 
 
