@@ -58,7 +58,10 @@ class Rig:
 
     def spin(self, period=0.02):
         self.client.spin(period)
-        for _ in range(30):
+        # The recorder takes one message per spin_once: drain up to 200 (an idle call costs
+        # microseconds), so that it keeps up with the sim on a busy machine, where a writer
+        # that holds only its last sample would otherwise overwrite what it has not taken.
+        for _ in range(200):
             self.executor.spin_once(timeout_sec=0)
 
     def matched(self, topic, n):
