@@ -1,6 +1,7 @@
 """One episode bag read into per-step arrays, and the checks that need only the bag.
 
-`check_storage` reads metadata.yaml (a small regular file, safe YAML) and refuses, before
+`check_storage` reads metadata.yaml (a regular file of at most MAX_METADATA_BYTES, safe YAML
+within the nesting and alias bounds of act_sim_node/core/safe_files.py) and refuses, before
 rosbags opens anything, storage features the harness never writes: compression (rosbags would
 inflate a zstd file into a temporary folder), other storage ids or versions, several files, a
 data file that is not a regular file (a FIFO would block the reader) or is not the one named in
@@ -22,6 +23,7 @@ import numpy as np
 import yaml
 
 from act_sim_node.contract.stamps import key_from_header, key_from_values, reward_from_values
+from act_sim_node.core import safe_files
 
 from .bagfile import EPISODE_TOPIC, TYPESTORE
 from .episode_record import EpisodeRecordError, read_record_text, regular_file_problem
@@ -62,7 +64,8 @@ def check_storage(bag_dir, bag_name: Optional[str]) -> Tuple[Optional[Dict[str, 
     if not os.path.lexists(path):
         return None, [("incomplete", "no metadata.yaml (not a finished rosbag2 bag)")]
     try:
-        metadata = yaml.safe_load(read_record_text(path, MAX_METADATA_BYTES))
+        metadata = safe_files.parse_yaml(read_record_text(path, MAX_METADATA_BYTES), str(path),
+                                         EpisodeRecordError, max_bytes=MAX_METADATA_BYTES)
     except EpisodeRecordError as exc:
         return None, [("corrupt", f"metadata.yaml {str(exc).rsplit(': ', 1)[-1]}")]
     except yaml.YAMLError:

@@ -22,8 +22,9 @@ import math
 import os
 import pathlib
 import re
-import stat
 from typing import Any, Callable, Dict, NamedTuple, Optional, Tuple
+
+from act_sim_node.core import safe_files
 
 FORMAT = "act-episode/1"
 EPISODE_FILE = "episode.json"
@@ -293,46 +294,22 @@ def write_episode_record(folder, record: Dict[str, Any]) -> pathlib.Path:
 def regular_file_problem(path) -> Optional[str]:
     """None if `path` is a regular file (not a symlink, FIFO, device, folder), else why not.
     Uses lstat only: nothing is opened."""
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        return "does not exist"
-    except OSError as exc:
-        return f"cannot be inspected ({exc.strerror})"
-    if stat.S_ISLNK(mode):
-        return "is a symbolic link, not a regular file"
-    if not stat.S_ISREG(mode):
-        return "is not a regular file"
-    return None
+    return safe_files.regular_file_problem(path)
 
 
 def read_record_text(path, max_bytes: int = MAX_RECORD_BYTES) -> str:
-    """The UTF-8 text of a small regular file, refused (EpisodeRecordError) without being
-    opened when it is not a regular file, and without being read when over `max_bytes`."""
-    problem = regular_file_problem(path)
-    if problem:
-        raise EpisodeRecordError(f"{path}: {problem}")
-    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
-    try:
-        fd = os.open(path, flags)
-    except OSError as exc:
-        raise EpisodeRecordError(f"{path}: cannot be opened ({exc.strerror})") from None
-    with os.fdopen(fd, "rb") as f:
-        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):   # swapped since the lstat
-            raise EpisodeRecordError(f"{path}: is not a regular file")
-        data = f.read(max_bytes + 1)
-    if len(data) > max_bytes:
-        raise EpisodeRecordError(f"{path}: larger than {max_bytes} bytes")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise EpisodeRecordError(f"{path}: not UTF-8 text") from None
+    """The UTF-8 text of a small regular file (not a symlink), refused (EpisodeRecordError)
+    without being opened when it is not a regular file, and without being read when over
+    `max_bytes` (times safe_files' ACT_FILE_LIMITS_SCALE)."""
+    return safe_files.read_text(path, max_bytes, EpisodeRecordError)
 
 
 def parse_episode_record(text: str, where: str, keys: Tuple[str, ...] = KEYS) -> Dict[str, Any]:
     """Parse and validate a record's JSON text (e.g. the `/harness/episode` payload)."""
     try:
-        record = json.loads(text, parse_constant=_no_constant)
+        record = safe_files.parse_json(text, where, EpisodeRecordError, parse_constant=_no_constant)
+    except EpisodeRecordError:
+        raise
     except (ValueError, RecursionError):   # JSONDecodeError is a ValueError
         raise EpisodeRecordError(f"{where}: not valid JSON") from None
     return validate_episode_record(record, where, keys)

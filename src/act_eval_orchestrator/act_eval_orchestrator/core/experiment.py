@@ -414,8 +414,9 @@ def load_experiment_suite(cfg: ExperimentConfig, root=None) -> Dict[str, Any]:
 def check_experiment_files(cfg: ExperimentConfig, root=None,
                            arms: Optional[Iterable[str]] = None,
                            seeds: Optional[Iterable[int]] = None) -> None:
-    """Check that the sim config, pose suite and every checkpoint (.safetensors + .json) exist;
-    with `arms` / `seeds`, only the checkpoints of the selected cells (see `select_cells`)."""
+    """Check that the sim config, pose suite and every checkpoint (.safetensors + .json) exist,
+    and a LeRobot folder's config and statistics (`_check_lerobot_folder`); with `arms` /
+    `seeds`, only the checkpoints of the selected cells (see `select_cells`)."""
     if not resolve_path(cfg.sim_config, root).is_file():
         raise ExperimentError(f"sim_config: no such file {cfg.sim_config}")
     load_experiment_suite(cfg, root)
@@ -429,6 +430,19 @@ def check_experiment_files(cfg: ExperimentConfig, root=None,
             if suffix:
                 raise ExperimentError(f"arms.{arm.name}.checkpoints[{seed}]: missing "
                                       f"checkpoint file {stem}{suffix}")
+            if resolve_path(stem, root).is_dir():   # a LeRobot folder: its JSON and statistics
+                _check_lerobot_folder(resolve_path(stem, root), f"arms.{arm.name}.checkpoints[{seed}]")
+
+
+def _check_lerobot_folder(folder: pathlib.Path, where: str) -> None:
+    """ExperimentError naming `where` for a LeRobot folder the policy node would refuse on what
+    it can check without its weights (lerobot_checkpoint.check_lerobot_folder): before any episode."""
+    from act_policy_node.core.lerobot_checkpoint import LeRobotCheckpointError, check_lerobot_folder
+
+    try:
+        check_lerobot_folder(folder)
+    except LeRobotCheckpointError as exc:
+        raise ExperimentError(f"{where}: {exc}") from None
 
 
 def _missing_checkpoint_file(stem: str, root=None) -> Optional[str]:

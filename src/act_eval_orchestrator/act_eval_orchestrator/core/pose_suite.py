@@ -14,6 +14,10 @@ A suite file (config/poses/NAME.yaml) is data:
 The hash covers only what an episode depends on (task and poses), so two suites with the same
 poses have the same identity however they were produced. Floats are stored with their shortest
 round-trip form (repr), so loading gives back exactly the sampled float64 values.
+
+Bounds (act_sim_node/core/safe_files.py): at most MAX_POSES poses, drawn or loaded; a suite
+file of at most MAX_POSE_SUITE_BYTES, its YAML nesting and aliases bounded, refused before its
+poses are checked one by one.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import yaml
 
+from act_sim_node.core import safe_files
 from act_sim_node.core.poses import PoseError, sample_initial_poses, validate_initial_pose
 from act_sim_node.core.tasks import get_task
 
@@ -55,7 +60,7 @@ def generate_pose_suite(task: str, count: int, seed: int) -> Dict[str, Any]:
         the suite mapping (keys SUITE_KEYS); `poses` is a list of `count` lists of 7 (transfer
         cube) or 14 (insertion) floats.
     Raises:
-        SuiteError: unknown task, count < 1 or a non-integer seed.
+        SuiteError: unknown task, count < 1 or over safe_files.MAX_POSES, or a non-integer seed.
     """
     try:
         get_task(task)
@@ -63,6 +68,7 @@ def generate_pose_suite(task: str, count: int, seed: int) -> Dict[str, Any]:
         raise SuiteError(str(exc)) from None
     if isinstance(count, bool) or not isinstance(count, int) or count < 1:
         raise SuiteError(f"count must be a positive integer, got {count!r}")
+    safe_files.check_count(count, safe_files.MAX_POSES, "pose count", SuiteError)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SuiteError(f"seed must be a non-negative integer, got {seed!r}")
     poses = [[float(v) for v in pose] for pose in sample_initial_poses(task, count, seed)]
@@ -111,7 +117,8 @@ def _load_mapping(path: pathlib.Path) -> Dict[str, Any]:
     if not path.is_file():
         raise SuiteError(f"{path}: no such pose suite file")
     try:
-        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+        text = safe_files.read_text(path, safe_files.MAX_POSE_SUITE_BYTES, SuiteError, follow_symlinks=True)
+        loaded = safe_files.parse_yaml(text, str(path), SuiteError, max_bytes=safe_files.MAX_POSE_SUITE_BYTES)
     except yaml.constructor.ConstructorError as exc:
         tag = getattr(exc, "problem", "") or "unsupported tag"
         raise SuiteError(f"{path}: refused, YAML tags are not allowed in a pose suite "
@@ -156,6 +163,10 @@ def load_pose_suite(path, expected_task: Optional[str] = None) -> Dict[str, Any]
     poses = suite["poses"]
     if not isinstance(poses, list) or not poses:
         raise SuiteError(f"{path}: poses must be a non-empty list of pose lists")
+    try:
+        safe_files.check_count(len(poses), safe_files.MAX_POSES, "pose count", SuiteError)
+    except SuiteError as exc:
+        raise SuiteError(f"{path}: {exc}") from None
     if suite["count"] != len(poses):
         raise SuiteError(f"{path}: count is {suite['count']!r} but the file holds "
                          f"{len(poses)} poses")

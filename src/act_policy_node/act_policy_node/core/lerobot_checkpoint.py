@@ -33,7 +33,7 @@ from typing import Dict, List, Optional, Sequence
 import torch
 
 from .config import PolicyConfig
-from .lerobot_stats import (ACTION_KEY, CONFIG, IMAGE_PREFIX, LEGACY_PREFIXES, ROBOT_DIM,
+from .lerobot_stats import (ACTION_KEY, CONFIG, IMAGE_PREFIX, LEGACY_PREFIXES, PREPROCESSOR, ROBOT_DIM,
                             STATE_KEY, WEIGHTS, FeatureNorm, LeRobotCheckpointError,
                             load_tensors, read_json, read_safetensors_header, read_statistics,
                             statistics_files)
@@ -251,6 +251,22 @@ def lerobot_checkpoint_sha256(folder) -> str:
         raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
                                      f"({CONFIG} and {WEIGHTS} expected)")
     return folder_sha256(folder, [CONFIG, WEIGHTS] + statistics_files(folder))
+
+
+def check_lerobot_folder(folder) -> PolicyConfig:
+    """What load_lerobot_checkpoint refuses that can be checked without reading the weights:
+    config.json (bounded JSON, `policy_config`), the pipelines (steps, eps) and, in the
+    processor layout, every statistic. Returns the PolicyConfig; raises LeRobotCheckpointError.
+    (The pre-0.4 layout's statistics live in model.safetensors: checked when it is loaded.)"""
+    folder = Path(folder)
+    if not is_lerobot_checkpoint(folder):
+        raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
+                                     f"({CONFIG} and {WEIGHTS} expected)")
+    lr = read_json(folder / CONFIG)
+    cfg = policy_config(lr)
+    if (folder / PREPROCESSOR).is_file():
+        read_statistics(folder, lr, cfg.camera_names, {})
+    return cfg
 
 
 def load_lerobot_checkpoint(folder, device: str = "cpu",

@@ -3,10 +3,14 @@
 Pure safetensors/JSON reading (no pickle, no LeRobot import): the safetensors header check,
 the processor pipelines' normalizer steps (LeRobot >= 0.4) or the pre-0.4 buffers inside
 model.safetensors, and `FeatureNorm`, LeRobot's (un)normalization of one feature.
+
+Every JSON file (config.json, the pipelines, the safetensors header) is read within the size
+and nesting bounds of act_sim_node/core/safe_files.py and must be an object. A pipeline step's
+`eps` must be a number in (0, MAX_EPS]; every statistic finite with |value| <= MAX_ABS_STATISTIC
+(a std, max or upper quantile of 3e38 would unnormalize actions to inf), a std not negative.
 """
 from __future__ import annotations
 
-import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +20,8 @@ import numpy as np
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file
+
+from act_sim_node.core import safe_files
 
 from .checkpoint import CheckpointError
 
@@ -28,6 +34,8 @@ _MODES = {"MEAN_STD": ("mean", "std"), "MIN_MAX": ("min", "max"), "QUANTILES": (
 _PASSIVE_STEPS = ("rename_observations_processor", "to_batch_processor", "device_processor")
 _MAX_HEADER = 1 << 24  # bytes of safetensors JSON header we accept
 LEGACY_PREFIXES = ("normalize_inputs.", "normalize_targets.", "unnormalize_outputs.")
+MAX_EPS = 1.0                # a normalizer's eps (LeRobot's default 1e-8)
+MAX_ABS_STATISTIC = 1e6      # |mean|, |std|, |min|, |max|, |quantile| (rad, m, pixel / 255)
 
 
 class LeRobotCheckpointError(CheckpointError):
@@ -45,7 +53,9 @@ def read_safetensors_header(path: Path) -> Dict[str, tuple]:
             n = struct.unpack("<Q", raw)[0] if len(raw) == 8 else -1
             if not 0 < n <= min(_MAX_HEADER, size - 8):
                 raise ValueError("bad header length")
-            header = json.loads(f.read(n))
+            header = safe_files.parse_json(f.read(n).decode("utf-8"), str(path), LeRobotCheckpointError)
+        if not isinstance(header, dict):
+            raise ValueError("the header is not a JSON object")
         out = {}
         for name, info in header.items():
             if name == "__metadata__":
@@ -55,6 +65,8 @@ def read_safetensors_header(path: Path) -> Dict[str, tuple]:
                 raise ValueError(f"tensor {name} lies outside the file")
             out[name] = (str(info["dtype"]), tuple(int(d) for d in info["shape"]))
         return out
+    except LeRobotCheckpointError:
+        raise
     except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
         raise LeRobotCheckpointError(f"{path}: not a readable safetensors file ({exc})") from None
 
@@ -68,14 +80,12 @@ def load_tensors(path: Path) -> Dict[str, torch.Tensor]:
 
 
 def read_json(path: Path) -> dict:
+    """The JSON object of `path`, within safe_files' size and nesting bounds (one line else)."""
     if not path.is_file():
         raise LeRobotCheckpointError(f"{path} is missing")
-    try:
-        value = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise LeRobotCheckpointError(f"{path}: not valid JSON ({exc})") from None
+    value = safe_files.read_json(path, LeRobotCheckpointError)
     if not isinstance(value, dict):
-        raise LeRobotCheckpointError(f"{path}: expected a JSON object")
+        raise LeRobotCheckpointError(f"{path}: expected a JSON object, got {type(value).__name__}")
     return value
 
 
@@ -112,7 +122,7 @@ class FeatureNorm:
 
 
 def _feature_norm(key, mode, stats, want_shape, eps, where) -> FeatureNorm:
-    if mode not in _MODES:
+    if not isinstance(mode, str) or mode not in _MODES:
         raise LeRobotCheckpointError(f"{where}: normalization mode {mode!r} for {key} unknown")
     names = _MODES[mode]
     if not names:
@@ -128,13 +138,34 @@ def _feature_norm(key, mode, stats, want_shape, eps, where) -> FeatureNorm:
                                          f"expected {want_shape}")
         if not torch.isfinite(t).all():
             raise LeRobotCheckpointError(f"{where}: {key}.{name} is not finite")
+        if t.abs().max() > MAX_ABS_STATISTIC:
+            raise LeRobotCheckpointError(f"{where}: {key}.{name} has a value of magnitude "
+                                         f"{float(t.abs().max()):.3g}, over the bound {MAX_ABS_STATISTIC:g}")
+        if name == "std" and (t < 0).any():
+            raise LeRobotCheckpointError(f"{where}: {key}.std has a negative value")
         got.append(t.reshape(want_shape))
     return FeatureNorm(key, mode, got[0], got[1], float(eps))
 
 
+def _step_config(step: dict, file: str) -> dict:
+    """A pipeline step's `config` mapping ({} when absent), its eps and observation keys checked."""
+    config = step.get("config", {})
+    if not isinstance(config, dict):
+        raise LeRobotCheckpointError(f"{file}: step {step.get('registry_name')!r} has a config that "
+                                     f"is not an object")
+    eps = config.get("eps", 1e-8)
+    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not 0 < eps <= MAX_EPS:
+        raise LeRobotCheckpointError(f"{file}: eps must be a number in (0, {MAX_EPS:g}], got "
+                                     f"{str(eps)[:40]!r}")
+    keys = config.get("normalize_observation_keys")
+    if keys is not None and not (isinstance(keys, list) and all(isinstance(k, str) for k in keys)):
+        raise LeRobotCheckpointError(f"{file}: normalize_observation_keys must be a list of names")
+    return config
+
+
 def processor_state_file(folder: Path, file: str, registry: str) -> tuple:
     """(step config, statistics file path) of the one `registry` step of a pipeline JSON;
-    refuses other steps, a non-empty rename map and a missing statistics file."""
+    refuses other steps, a non-empty rename map, a bad eps and a missing statistics file."""
     pipe = read_json(folder / file)
     steps = pipe.get("steps")
     if not isinstance(steps, list):
@@ -146,15 +177,14 @@ def processor_state_file(folder: Path, file: str, registry: str) -> tuple:
             found = step
         elif name not in _PASSIVE_STEPS:
             raise LeRobotCheckpointError(f"{file}: processor step {name!r} is not supported")
-        elif name == "rename_observations_processor" and step.get("config", {}).get("rename_map"):
+        elif name == "rename_observations_processor" and _step_config(step, file).get("rename_map"):
             raise LeRobotCheckpointError(f"{file}: a non-empty rename_map is not supported")
     if found is None or not isinstance(found.get("state_file"), str):
         raise LeRobotCheckpointError(f"{file}: no {registry} step with a state_file")
     state = folder / Path(found["state_file"]).name
     if not state.is_file():
         raise LeRobotCheckpointError(f"{file}: statistics file {state.name} is missing")
-    config = found.get("config", {})
-    return (config if isinstance(config, dict) else {}), state
+    return _step_config(found, file), state
 
 
 def _processor_step(folder: Path, file: str, registry: str) -> tuple:

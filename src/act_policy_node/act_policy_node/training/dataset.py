@@ -8,11 +8,14 @@ An item is one start step t of one episode: the image(s) and qpos at t and the a
 t..t+K-1, padded at the end with zeros and an `is_pad` mask. Which (episode, t) pairs a
 training step uses is a pure function of (seed, step), so runs and resumptions repeat exactly
 whatever the number of DataLoader workers.
+
+Every dataset's shape and dtype is checked from the file's metadata before it is read, within
+the bounds of act_sim_node/core/safe_files.py (steps, values per step, image sides, bytes); the
+manifest is a bounded JSON file.
 """
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from pathlib import Path
 
@@ -20,6 +23,9 @@ import h5py
 import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler, default_collate
+
+from act_sim_node.core import safe_files
+from act_sim_node.core.hdf5_io import read_bounded
 
 from ..core.config import PolicyConfig
 from ..core.normalization import NormStats, preprocess_images
@@ -39,13 +45,15 @@ def list_episode_files(data_dir) -> list[Path]:
 
 
 def read_manifest(data_dir) -> dict | None:
+    """The dataset's manifest.json (None without one); ValueError for one that is over the
+    JSON bounds, not JSON or not an object."""
     p = Path(data_dir) / "manifest.json"
     if not p.is_file():
         return None
-    try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{p}: not valid JSON ({exc})") from None
+    manifest = safe_files.read_json(p)
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{p}: expected a JSON object, got {type(manifest).__name__}")
+    return manifest
 
 
 def dataset_hash(data_dir) -> str:
@@ -99,12 +107,15 @@ class EpisodeStore:
         for p in self.files:
             try:
                 with h5py.File(p, "r") as f:
-                    q = np.asarray(f["/observations/qpos"], np.float64)
-                    a = np.asarray(f["/action"], np.float64)
                     for cam in self.camera_names:
                         key = f"/observations/images/{cam}"
                         if key not in f:
                             raise ValueError(f"{p}: camera {cam!r} missing ({key})")
+                        safe_files.check_hdf5_dataset(f[key], f"{p}: {key}", ndim=4, kinds="u")
+                    q = np.asarray(read_bounded(f, "/observations/qpos", p, 2), np.float64)
+                    a = np.asarray(read_bounded(f, "/action", p, 2), np.float64)
+                    for cam in self.camera_names:
+                        key = f"/observations/images/{cam}"
                         if f[key].shape[0] != len(q) or f[key].shape[-1] != 3:
                             raise ValueError(f"{p}: {key} has shape {f[key].shape}")
                     choice = choice_by_file.get(p.name, f.attrs.get("planted_choice", None))

@@ -7,6 +7,9 @@ Layout (one file per episode, T control steps):
     /action                       (T, 14) float64   joint command applied at each step
     root attribute sim=True, plus our own attributes (task, initial_pose, ...), which the
     original tooling ignores.
+Reading checks each dataset's shape and dtype from its metadata first (`safe_files.
+check_hdf5_dataset`: steps, image sides, bytes), so a small file declaring a huge dataset is
+refused before anything is allocated.
 """
 from __future__ import annotations
 
@@ -17,6 +20,8 @@ from typing import Any, Dict
 
 import h5py
 import numpy as np
+
+from . import safe_files
 
 
 def content_hash(arrays: Dict[str, np.ndarray], attrs: Dict[str, Any]) -> str:
@@ -67,14 +72,27 @@ def write_episode(path, qpos: np.ndarray, qvel: np.ndarray, images: Dict[str, np
     return digest
 
 
+def read_bounded(f: h5py.File, name: str, where, ndim: int, kinds: str = "fiu") -> np.ndarray:
+    """Dataset `name` of open file `f`, read after `safe_files.check_hdf5_dataset` passed
+    (FileBoundError "where: name: ..." otherwise, nothing read)."""
+    dataset = f[name]
+    if not isinstance(dataset, h5py.Dataset):
+        raise safe_files.FileBoundError(f"{where}: {name} is not a dataset")
+    safe_files.check_hdf5_dataset(dataset, f"{where}: {name}", ndim=ndim, kinds=kinds)
+    return dataset[()]
+
+
 def read_episode(path) -> Dict[str, Any]:
-    """Read an episode back: {"qpos", "qvel", "action", "images": {cam: array}, "attrs"}."""
+    """Read an episode back: {"qpos", "qvel", "action", "images": {cam: array}, "attrs"};
+    FileBoundError for a dataset over the bounds (checked before it is read)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such episode file")
     with h5py.File(path, "r") as f:
         images = {}
         if "observations/images" in f:
-            images = {cam: f["observations/images"][cam][()] for cam in f["observations/images"]}
-        return {"qpos": f["observations/qpos"][()], "qvel": f["observations/qvel"][()],
-                "action": f["action"][()], "images": images, "attrs": dict(f.attrs)}
+            images = {cam: read_bounded(f, f"observations/images/{cam}", path, 4, "u")
+                      for cam in f["observations/images"]}
+        return {"qpos": read_bounded(f, "observations/qpos", path, 2),
+                "qvel": read_bounded(f, "observations/qvel", path, 2),
+                "action": read_bounded(f, "action", path, 2), "images": images, "attrs": dict(f.attrs)}

@@ -1,7 +1,8 @@
 """Our HDF5 demonstrations as a LeRobotDataset, written by LeRobot's own writer.
 
 `export_lerobot(data_dir, out_dir)` reads the episodes of an `act-sim demos` folder (checked
-first: manifest, every file, shapes, dtypes, finite values, one camera set and image size),
+first: manifest, every file, shapes, dtypes, finite values, one camera set and image size; the
+manifest and every dataset's declared shape within the bounds of `safe_files`, before reading),
 then runs `lerobot_writer.py` in LeRobot's Python (ACT_LEROBOT_PYTHON; the harness's own
 environment has no LeRobot, see docs/lerobot.md) and feeds it one episode at a time as .npy
 files (no pickle) over a line protocol on its stdin/stdout. The writer calls
@@ -34,7 +35,9 @@ from typing import Dict, List, Optional
 import h5py
 import numpy as np
 
+from . import safe_files
 from .constants import CONTROL_PERIOD_S, JOINT_NAMES, N_JOINTS
+from .hdf5_io import read_bounded
 from .provenance import code_revision
 from .staging import StagingFolder, remove_stale_partials
 
@@ -69,11 +72,11 @@ def _episode_files(data_dir: pathlib.Path) -> tuple:
     manifest_path = data_dir / "manifest.json"
     if not manifest_path.is_file():
         raise ExportError(f"{data_dir}: no manifest.json (not a dataset made by act-sim demos)")
+    manifest = safe_files.read_json(manifest_path, ExportError)
     try:
-        manifest = json.loads(manifest_path.read_text())
         files = [data_dir / str(e["file"]) for e in manifest["episodes"]]
         task = str(manifest["task"])
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (KeyError, TypeError) as exc:
         raise ExportError(f"{manifest_path}: unreadable manifest ({exc})") from None
     if not files:
         raise ExportError(f"{manifest_path}: lists no episodes")
@@ -102,11 +105,14 @@ def read_demo_episode(path: pathlib.Path) -> Dict[str, np.ndarray]:
     """{"qpos", "action": (T, 14) float64, "images/<cam>": (T, H, W, 3) uint8}, checked."""
     try:
         with h5py.File(path, "r") as f:
-            out = {"qpos": np.asarray(f["observations/qpos"][()]),
-                   "action": np.asarray(f["action"][()])}
+            # read_bounded: each dataset's declared shape and dtype checked before it is read
+            out = {"qpos": read_bounded(f, "observations/qpos", path.name, 2, "f"),
+                   "action": read_bounded(f, "action", path.name, 2, "f")}
             cams = f["observations/images"] if "observations/images" in f else {}
             for cam in cams:
-                out[f"images/{cam}"] = np.asarray(cams[cam][()])
+                out[f"images/{cam}"] = read_bounded(f, f"observations/images/{cam}", path.name, 4, "u")
+    except safe_files.FileBoundError as exc:
+        raise ExportError(str(exc)) from None
     except (OSError, KeyError, TypeError, ValueError) as exc:
         raise ExportError(f"{path.name}: not a readable demo episode ({exc})") from None
     steps = len(out["qpos"])

@@ -6,7 +6,8 @@ SimConfig (config/sim*.yaml), PolicyConfig (config/policy/*.yaml) and Experiment
     cfg = load_config_file(SimConfig, "config/sim_cpu.yaml", parse_overrides(["image_width_px=80"]))
 
 1. `load_yaml_mapping(path)`: the file must exist and hold a mapping (safe loader: no tags,
-   nothing executes; an empty file is {}).
+   nothing executes; an empty file is {}), within the bounds of `safe_files` (at most
+   MAX_CONFIG_BYTES, nesting and aliases bounded; a FIFO or device is refused unread).
 2. `parse_overrides(["key=value", ...])`: each value is read as YAML (`3` is an int, `[a, b]`
    a list, `true` a bool); `a.b=1` sets key b of the nested config under key a. Overrides go
    on top of the file (`merge_overrides`).
@@ -38,6 +39,8 @@ import typing
 from typing import Any, Dict, Iterable, Mapping, Optional
 
 import yaml
+
+from . import safe_files
 
 #: A decimal number as YAML 1.2 writes it; PyYAML (YAML 1.1) reads `1e-5` as a string.
 _DECIMAL = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
@@ -202,7 +205,8 @@ def load_yaml_mapping(path) -> Dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"{path}: no such config file")
     try:
-        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+        text = safe_files.read_bytes(path, safe_files.MAX_CONFIG_BYTES, ConfigError, follow_symlinks=True)
+        loaded = safe_files.parse_yaml(text.decode("utf-8"), str(path), ConfigError)
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -223,7 +227,8 @@ def parse_overrides(items: Optional[Iterable[str]], allowed: Optional[Iterable[s
             key check refuses unknown ones when it is built).
     Raises:
         ConfigError: "override 'item': ..." for a missing '=', an empty key, a key not in
-            `allowed`, or a value that is not YAML.
+            `allowed`, or a value that is not YAML; "override 'key': ..." for a value over a
+            bound of `safe_files` (length, nesting, aliases).
     """
     out: Dict[str, Any] = {}
     allowed = None if allowed is None else tuple(allowed)
@@ -236,7 +241,8 @@ def parse_overrides(items: Optional[Iterable[str]], allowed: Optional[Iterable[s
             raise ConfigError(f"override {item!r}: {path[0]!r} is not an overridable setting "
                               f"({', '.join(allowed)})")
         try:
-            value = yaml.safe_load(raw) if raw.strip() else None
+            value = safe_files.parse_yaml(raw, f"override {key.strip()[:40]!r}", ConfigError) \
+                if raw.strip() else None
         except yaml.YAMLError:
             raise ConfigError(f"override {item!r}: value is not valid YAML") from None
         target = out
