@@ -252,6 +252,15 @@ def test_act_eval_run_refuses_a_bad_lerobot_arm_before_any_episode(tmp_path):
     assert not (tmp_path / "bags").exists()
 
 
+def test_act_policy_info_refuses_a_deep_sidecar(tmp_path):
+    stem = tmp_path / "ck"
+    stem.with_suffix(".safetensors").write_bytes(b"\0" * 16)
+    stem.with_suffix(".json").write_text("[" * 200_000 + "]" * 200_000)
+    line = assert_refused(run_measured(["act-policy", "info", str(stem)], timeout=300),
+                          f"ck.json: JSON nesting depth 200000 {BOUND_TEXT} 100", max_s=300)
+    assert line.startswith("act-policy: error:")
+
+
 # ------------------------------------------------------------------ pose suites
 def test_a_pose_count_over_the_bound_is_refused_before_drawing():
     start = time.monotonic()

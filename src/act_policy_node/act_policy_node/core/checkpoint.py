@@ -19,6 +19,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from act_sim_node.core import safe_files
 from act_sim_node.core.provenance import code_revision as _shared_code_revision
 from act_sim_node.core.staging import process_umask
 
@@ -121,10 +122,7 @@ def read_sidecar(path) -> dict:
     _, sidecar = checkpoint_paths(path)
     if not sidecar.is_file():
         raise CheckpointError(f"checkpoint sidecar not found: {sidecar}")
-    try:
-        meta = json.loads(sidecar.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{sidecar}: not valid JSON ({exc})") from None
+    meta = safe_files.read_json(sidecar, CheckpointError)   # size and nesting bounded
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise CheckpointError(f"{sidecar}: not an act-policy checkpoint (format {FORMAT!r} expected)")
     return meta
