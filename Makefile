@@ -6,8 +6,9 @@ SHELL := /bin/bash
 setup:
 	@scripts/setup_env.sh
 
-demo: setup
-	@source env.sh && scripts/demo.sh
+# The demo needs no LeRobot: its set-up leaves LeRobot's venv out (make test builds it).
+demo:
+	@ACT_SKIP_LEROBOT=1 scripts/setup_env.sh && source env.sh && scripts/demo.sh
 
 test: setup
 	@source env.sh && scripts/run_tests.sh
