@@ -337,3 +337,21 @@ def test_act_sim_export_lerobot_refuses_an_hdf5_bomb(tmp_path):
         f"300000000 steps {BOUND_TEXT} 100000", max_s=60, max_mb=500)
     assert "act-sim" in line
     assert not (tmp_path / "lr").exists()
+
+
+@pytest.mark.parametrize("manifest", ["[" * 300_000, '{"episodes": 3}', '{"episodes": [{"file": 7}]}'])
+def test_act_sim_inspect_refuses_a_hostile_manifest_with_one_line(tmp_path, manifest):
+    (tmp_path / "manifest.json").write_text(manifest)
+    out = subprocess.run(["act-sim", "inspect", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "manifest.json" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_deep_train_state_json_is_a_checkpoint_error(tmp_path):
+    from act_policy_node.core.checkpoint import CheckpointError, load_train_state
+
+    stem = tmp_path / "last"
+    stem.with_name("last.state.json").write_text("[" * 300_000)
+    stem.with_name("last.state.safetensors").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="nesting depth"):
+        load_train_state(stem, torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1))

@@ -314,11 +314,8 @@ def train_state_exists(path) -> bool:
 def load_train_state(path, optimizer: torch.optim.Optimizer) -> tuple[dict, dict]:
     """Restore the optimizer in place; return (scalars, rng tensors by name)."""
     st_path, js_path = _state_paths(path)
-    try:
-        meta = json.loads(js_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{js_path}: unreadable train state ({exc})") from None
-    if meta.get("format") != STATE_FORMAT:
+    meta = safe_files.read_json(js_path, CheckpointError)
+    if not isinstance(meta, dict) or meta.get("format") != STATE_FORMAT:
         raise CheckpointError(f"{js_path}: not an act-policy train state")
     tensors = read_weights(st_path)
     state: dict = {}
@@ -356,8 +353,10 @@ def verify_train_state(path) -> int:
     weights, _ = checkpoint_paths(path)
     st_path, js_path = _state_paths(path)
     prov = read_sidecar(path).get("provenance")
+    meta = safe_files.read_json(js_path, CheckpointError)
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{js_path}: not an act-policy train state (not a JSON object)")
     try:
-        meta = json.loads(js_path.read_text())
         with safe_open(str(st_path), framework="pt") as f:
             tag = f.metadata() or {}
     except (OSError, json.JSONDecodeError, UnicodeDecodeError, SafetensorError) as exc:
