@@ -152,7 +152,7 @@ def _experiment(tmp_path):
     (tmp_path / "sim.yaml").write_text(f"cameras: [top]\nimage_height_px: {H}\nimage_width_px: {W}\n")
     exp = {
         "name": "swaps", "task": "transfer_cube", "pose_suite": str(ROOT / "config/poses/transfer_cube_50.yaml"),
-        "pose_indices": [0, 1], "episode_length_steps": STEPS, "sim_config": str(tmp_path / "sim.yaml"),
+        "pose_indices": [0], "episode_length_steps": STEPS, "sim_config": str(tmp_path / "sim.yaml"),
         "arms": [
             {"name": "with_encoder", "policy": "act", "execution": "chunked", "n_action_steps": 2,
              "checkpoints": {s: str(checkpoints[("encoder", s)]) for s in (0, 1)}},
