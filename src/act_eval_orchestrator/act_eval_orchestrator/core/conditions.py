@@ -28,7 +28,6 @@ Pure (no rclpy): summarize_experiment's results in, a JSON-able dict / markdown 
 from __future__ import annotations
 
 import itertools
-import json
 import os
 import pathlib
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
@@ -36,8 +35,8 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 from act_sim_node.core.provenance import code_revision
 
 from . import stats
-from .report import (TASK_TITLES, ReportError, collect_episodes, refuse_foreign_output,
-                     signed_points, summarize_experiment)
+from .output_files import refuse_foreign_output, refuse_links, write_figure, write_json, write_text
+from .report import TASK_TITLES, ReportError, collect_episodes, signed_points, summarize_experiment
 
 CONDITIONS_FORMAT = "act-conditions/1"
 FACTORS = ("implementation", "execution", "selection")
@@ -356,23 +355,25 @@ def plot_conditions(table: Mapping[str, Any], path) -> pathlib.Path:
     ax.set_title(f"{conf}% intervals: t over seeds (blue, primary), pose-paired bootstrap (orange)"
                  f"{cut_note}", fontsize=9)
     fig.tight_layout()
-    out = pathlib.Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    try:
+        return write_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def check_output_folder(table: Mapping[str, Any], out_dir, force: bool = False) -> None:
-    """Refuse (ReportError) to overwrite a conditions table of other folders in `out_dir`."""
+    """Refuse (OutputError, a ValueError) to overwrite a conditions table of other folders in `out_dir`."""
     if not force:
-        refuse_foreign_output(out_dir, OUTPUT_FILES, "folders", table["folders"], "a conditions table")
+        refuse_foreign_output(out_dir, OUTPUT_FILES, lambda old: old["folders"], list(table["folders"]),
+                              "a conditions table", lambda folders: ", ".join(map(str, folders)))
 
 
 def write_conditions(table: Mapping[str, Any], out_dir) -> Tuple[pathlib.Path, ...]:
-    """conditions.json, conditions.md and conditions.png in `out_dir` (created)."""
+    """conditions.json, conditions.md and conditions.png in `out_dir` (created), each replaced
+    atomically and none through a symbolic link (core/output_files.py)."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    json_path, md_path = out / OUTPUT_FILES[0], out / OUTPUT_FILES[1]
-    json_path.write_text(json.dumps(table, indent=2) + "\n", encoding="utf-8")
-    md_path.write_text(render_markdown(table), encoding="utf-8")
+    refuse_links([out / name for name in OUTPUT_FILES])   # before any of them changes
+    json_path = write_json(out / OUTPUT_FILES[0], table, indent=2)
+    md_path = write_text(out / OUTPUT_FILES[1], render_markdown(table))
     return json_path, md_path, plot_conditions(table, out / OUTPUT_FILES[2])
