@@ -117,6 +117,10 @@ def _cmd_audit(args) -> int:
               f"identical, {s['repolicy_within_tolerance']} within tolerance"
               + (f" (largest |difference| {largest:.3g})" if largest is not None else "")
               + f", {s['repolicy_differs']} differ")
+    if s.get("sequential"):
+        stop = s["sequential"]
+        print(f"sequential stop (alpha {stop['alpha']:g}, sequential.json): {stop['reason']}; "
+              f"{stop['not_required']} grid episode(s) after the stop not required")
     print(f"audit {s['experiment']}: {'PASS' if not report.problems else 'FAIL'}: {s['passed']} of "
           f"{s['bags']} bag(s) pass, {s['missing']} of {s['grid']} grid episode(s) missing, "
           f"{s['resimulated']} re-simulated" + (f", {s['repolicy_checked']} re-policied" if args.repolicy else "")

@@ -5,7 +5,7 @@ import pytest
 
 from act_eval_orchestrator.cli import main
 from act_eval_orchestrator.core.report import ReportError, build_results, collect_episodes
-from act_eval_orchestrator.core.experiment import ExperimentConfig
+from act_eval_orchestrator.core.experiment import ExperimentConfig, experiment_hash
 from orchestrator_test_utils import REPO_ROOT, write_episode, write_yaml
 
 SUCCESS = [0, 1, 2, 3, 4]
@@ -117,7 +117,11 @@ def write_experiment_record(folder):
         arms=[{"name": a, "policy": "act", "n_action_steps": 100,
                "checkpoints": {s: f"runs/{a}_s{s}/best" for s in (0, 1, 2)}}
               for a in ("with_encoder", "without_encoder")])
-    (folder / "experiment.json").write_text(json.dumps({"experiment_hash": "e" * 64, **cfg.to_dict()}))
+    exp_hash = experiment_hash(cfg)
+    (folder / "experiment.json").write_text(json.dumps({"experiment_hash": exp_hash, **cfg.to_dict()}))
+    for path in folder.rglob("episode.json"):    # the runner's records carry the record's hash
+        path.write_text(json.dumps(dict(json.loads(path.read_text()), experiment_hash=exp_hash)))
+    return exp_hash
 
 
 def test_seeds_not_run_yet_are_reported_against_the_experiment_grid(tmp_path, capsys):
@@ -190,10 +194,11 @@ def test_only_finished_bags_of_the_grid_count(tmp_path, capsys):
     """A bag-less episode.json, one outside the grid and one of another arm's settings are left
     out and named; the grid's finished bags are reported as before."""
     folder = make_experiment(tmp_path / "ablation", CUBE_SUCCESSES)
-    write_experiment_record(folder)
-    write_episode(folder, "with_encoder", 0, 9, SUCCESS)                    # pose 9: not in the grid
+    exp_hash = write_experiment_record(folder)
+    write_episode(folder, "with_encoder", 0, 9, SUCCESS, experiment_hash=exp_hash)   # pose 9: not in the grid
     (folder / "without_encoder/seed0/pose0/pose0.mcap").unlink()            # bag-less
-    write_episode(folder, "without_encoder", 1, 0, SUCCESS, n_action_steps=50)  # other settings
+    write_episode(folder, "without_encoder", 1, 0, SUCCESS, n_action_steps=50,
+                  experiment_hash=exp_hash)                                  # other settings
     assert main(["report", str(folder)]) == 0
     err = capsys.readouterr().err
     assert "with_encoder/seed0/pose9 not counted: with_encoder/seed0/pose9 is not in the experiment's grid" in err
@@ -213,7 +218,8 @@ def test_report_refuses_to_overwrite_another_experiments_results(tmp_path, capsy
     capsys.readouterr()
     assert main(["report", str(other), "--out", str(cube)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "holds results of ablation, not of other" in err and "--force" in err
+    assert err.count("\n") == 1 and "--force" in err
+    assert "holds results of ablation (config eeeeeeeeeeee), not of other" in err
     assert (cube / "results.json").read_bytes() == before
     assert main(["report", str(other), "--out", str(cube), "--force"]) == 0
     assert json.loads((cube / "results.json").read_text())["experiments"] == ["other"]

@@ -29,7 +29,13 @@ is checked against the experiment (experiment.json), never only against itself. 
    kernels other than the recording's: another kind of CPU under native numerics), or
    differs (a finding, naming the first step beyond the tolerance). A finding on a bag
    recorded on another kind of CPU, or before records named their CPU, names both.
-Across bags: every grid cell recorded exactly once.
+Across bags: every grid cell recorded exactly once. An experiment run with
+`--stop-when-decided` (bags/<experiment>/sequential.json) must hold the record that run writes
+(core/sequential.py: the experiment's compare, seeds of both compared arms, its pose order, the
+harness's bet cap and prior); the test is then recomputed from the audited bags, and when it
+stopped (decided / futile) only the poses it used are required: the missing poses of an honest
+early stop are exactly those after it. A malformed record, or one that is not this
+experiment's, is a `provenance` finding and the whole grid is required.
 
 The sim core (MuJoCo) and the policy core (torch) are imported lazily, torch first.
 """
@@ -42,12 +48,13 @@ import pathlib
 import re
 from typing import Any, Dict, List, NamedTuple, Optional, Tuple
 
+from . import sequential
 from .bagcheck import BagReadError, check_score, check_storage, check_structure, read_episode_bag
 from .episode_record import (EPISODE_FILE, KEYS as EPISODE_KEYS, EpisodeRecordError,  # noqa: F401
                              experiment_disagreements, read_episode_record)
-from .experiment import (ExperimentConfig, ExperimentError, episode_grid, experiment_hash,
-                         load_experiment_suite, resolve_path)
-from .experiment_record import load_experiment_record
+from .experiment import (ExperimentConfig, ExperimentError, episode_grid, load_experiment_suite, resolve_path,
+                         selected_pose_indices)
+from .experiment_record import hash_problem, load_experiment_record
 from .policy_kinds import policy_kind
 from .pose_suite import SuiteError, load_pose_suite
 from .resim import replay_episode
@@ -312,13 +319,20 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
     tolerance = check_tolerance(tolerance)
     record, cfg = load_experiment_record(exp_dir)
     problems: List[Problem] = []
-    if experiment_hash(cfg) != record.get("experiment_hash"):
-        problems.append(Problem(".", "provenance", "experiment.json's hash does not match its config"))
+    if hash_problem(record, cfg):
+        problems.append(Problem(".", "provenance", hash_problem(record, cfg)))
     try:
-        grid = set(episode_grid(cfg, load_experiment_suite(cfg, root)))
+        suite = load_experiment_suite(cfg, root)
+        grid = set(episode_grid(cfg, suite))
     except ExperimentError as exc:
         problems.append(Problem(".", "provenance", f"grid not checkable: {exc}"))
-        grid = set()
+        suite, grid = None, set()
+    try:
+        stop_record = sequential.read_record(exp_dir)
+    except ValueError as exc:
+        problems.append(Problem(sequential.RECORD_FILE, "provenance",
+                                str(exc).replace(f"{exp_dir / sequential.RECORD_FILE}: ", "")))
+        stop_record = None
     if cfg.runs_torch_policy:
         # Checkpoints need the policy core, imported in full before MuJoCo loads OSMesa: torch
         # and torchvision (which pulls in triton) after OSMesa crash the process (see
@@ -327,6 +341,7 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
         import act_policy_node.core.inference  # noqa: F401
     auditor = Auditor(exp_dir, record, cfg, repolicy=repolicy, root=root, tolerance=tolerance)
     claims: Dict[tuple, List[str]] = collections.defaultdict(list)
+    outcomes: Dict[tuple, bool] = {}     # (arm, seed, pose) -> recorded success, first claim
     failed = set()
     folders = episode_folders(exp_dir)
     try:
@@ -340,13 +355,23 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
             problems += found
             failed |= {p.bag for p in found}
             if episode is not None:
-                claims[(episode["arm"], episode["seed"], episode["pose_index"])].append(
-                    str(folder.relative_to(exp_dir)))
+                cell = (episode["arm"], episode["seed"], episode["pose_index"])
+                claims[cell].append(str(folder.relative_to(exp_dir)))
+                outcomes.setdefault(cell, bool(episode["success"]))
             if progress:
                 progress(folder, found)
     finally:
         auditor.close()
     required = {c for c in grid if seeds is None or c[1] in set(seeds)}
+    stop = None
+    if stop_record is not None and suite is not None:
+        stop, why = _sequential_stop(stop_record, cfg, suite, outcomes)
+        if why:
+            problems.append(Problem(sequential.RECORD_FILE, "provenance", why))
+        else:
+            poses = set(sequential.required_poses(stop, stop_record))
+            stop["not_required"] = len({c for c in required if c[2] not in poses})
+            required = {c for c in required if c[2] in poses}
     missing = 0
     for cell in sorted(required):
         if cell not in claims:
@@ -370,8 +395,25 @@ def audit_experiment(experiment_dir, repolicy: bool = False, root=None, progress
                "resimulated": auditor.resimulated, "repolicy_checked": auditor.repolicy_checked,
                "dirty": auditor.dirty,
                "by_kind": dict(collections.Counter(p.kind for p in problems)),
+               "sequential": None if stop is None else {k: stop.get(k) for k in (
+                   "status", "reason", "poses_used", "n_suite_poses", "alpha", "not_required")},
                **_repolicy_summary(auditor.command_differences, tolerance)}
     return AuditReport(problems, summary)
+
+
+def _sequential_stop(record: Dict[str, Any], cfg: ExperimentConfig, suite: Dict[str, Any],
+                     outcomes: Dict[tuple, bool]) -> Tuple[Optional[Dict[str, Any]], Optional[str]]:
+    """(the sequential test recomputed from the audited bags' outcomes, None) when `record`
+    is the one this experiment's `--stop-when-decided` run writes; (None, why) otherwise."""
+    if not cfg.compare:
+        return None, "the experiment compares no arms, so no run of it stops sequentially"
+    shared = set(cfg.arm(cfg.compare[0]).seeds) & set(cfg.arm(cfg.compare[1]).seeds)
+    poses = [pose for (arm, _, pose) in outcomes if arm in cfg.compare]
+    problems = sequential.record_disagreements(record, cfg.compare, sorted(shared),
+                                               selected_pose_indices(cfg, suite), poses)
+    if problems:
+        return None, f"not the record of this experiment's sequential run: {'; '.join(problems)}"
+    return sequential.test_from_outcomes(((a, s, p, ok) for (a, s, p), ok in outcomes.items()), record), None
 
 
 def _repolicy_summary(differences: Dict[str, float], tolerance: float) -> Dict[str, Any]:

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import json
 import pathlib
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 from act_policy_node.core import numerics
 
 from .experiment import ExperimentConfig, ExperimentError, experiment_hash
+from .output_files import write_json
 
 RECORD_FILE = "experiment.json"
 
@@ -49,13 +50,23 @@ def write_experiment_record(cfg: ExperimentConfig, folder) -> pathlib.Path:
     folder = pathlib.Path(folder)
     check_experiment_record(cfg, folder)
     path = folder / RECORD_FILE
-    if not path.is_file():
+    if not path.is_file():   # (a link there is refused by write_json, never written through)
         record = experiment_record(cfg)
         if cfg.runs_torch_policy:
             record["numerics_kernels"] = numerics.probe(cfg.numerics)
         folder.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n")
+        write_json(path, record, indent=1, sort_keys=True)
     return path
+
+
+def hash_problem(record: Dict[str, Any], cfg: ExperimentConfig) -> Optional[str]:
+    """None when `record`'s experiment_hash is the hash of the config it holds (`cfg`, read
+    from it), else a sentence saying so: the file was edited after it was written."""
+    recorded, actual = record.get("experiment_hash"), experiment_hash(cfg)
+    if recorded == actual:
+        return None
+    return (f"experiment.json's recorded experiment_hash {str(recorded)[:12]} is not the hash of the "
+            f"config it holds ({actual[:12]}): edited after the run")
 
 
 def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:

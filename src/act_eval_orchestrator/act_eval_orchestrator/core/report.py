@@ -12,7 +12,6 @@ Rates are fractions in results.json and percent in results.md and the plot.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -23,8 +22,10 @@ from .episode_record import (EPISODE_FILE, EpisodeRecordError, experiment_disagr
                              read_episode_record, regular_file_problem)
 from act_sim_node.core.tasks import get_task, task_names
 
-from .experiment import episode_grid, load_experiment_suite
-from .experiment_record import load_experiment_record
+from .experiment import episode_grid, load_experiment_suite, selected_pose_indices
+from .experiment_record import hash_problem, load_experiment_record
+from .output_files import (read_json_file, refuse_foreign_output, refuse_links, write_figure, write_json,
+                           write_text)
 from .scoring import N_STAGES, score_episode
 
 RESULTS_FORMAT = "act-results/1"
@@ -35,7 +36,8 @@ class ReportError(ValueError):
     """Nothing to report or an unreadable episode; the message is one line naming the path."""
 
 
-def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: None) -> List[Dict[str, Any]]:
+def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: None,
+                     not_counted: Optional[List[List[str]]] = None) -> List[Dict[str, Any]]:
     """Every finished episode under `experiment_dir` that counts, re-scored, in path order.
 
     An episode counts when its folder holds a finished bag (episode.json with metadata.yaml
@@ -46,10 +48,13 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
     folders named '*.partial*' or starting with '.' (staging) are skipped silently.
 
     Each returned dict is the record plus `score` (see `score_episode`) and `folder`
-    (the episode folder relative to `experiment_dir`).
+    (the episode folder relative to `experiment_dir`); each folder left out is appended to
+    `not_counted` (when given) as [folder, why].
     Raises:
-        ReportError: a missing folder, an invalid record (core/episode_record.py), a recorded
-            max_reward that disagrees with the rewards, or the same (arm, seed, pose) twice.
+        ReportError: a missing folder, an experiment.json whose recorded hash is not its
+            content's (edited: its grid and checks cannot be trusted), an invalid record
+            (core/episode_record.py), a recorded max_reward that disagrees with the rewards,
+            or the same (arm, seed, pose) twice.
     """
     root = pathlib.Path(experiment_dir)
     if not root.is_dir():
@@ -59,6 +64,9 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
         grid = {tuple(c) for c in episode_grid(cfg, load_experiment_suite(cfg))}
     except (ValueError, OSError):   # no usable experiment.json: every finished bag counts
         exp_record, cfg, grid = None, None, None
+    if cfg is not None and hash_problem(exp_record, cfg):
+        raise ReportError(f"{root / 'experiment.json'}: {hash_problem(exp_record, cfg)}; the report "
+                          f"does not count bags against an unverified experiment record")
     sim_config = _experiment_sim_config(cfg)
     episodes, seen = [], {}
     for path in sorted(root.rglob(EPISODE_FILE)):
@@ -72,6 +80,8 @@ def collect_episodes(experiment_dir, warn: Callable[[str], None] = lambda m: Non
         why = _not_counted(path.parent, rel.parent, record, cfg, exp_record, grid, sim_config)
         if why:
             warn(f"{root}: {rel.parent} not counted: {why}")
+            if not_counted is not None:
+                not_counted.append([str(rel.parent), why])
             continue
         try:
             score = score_episode(record["rewards"])
@@ -159,14 +169,17 @@ def _choose_compare(folder: pathlib.Path, arms: List[str], compare, warn) -> Opt
 
 def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=None,
                          confidence: float = 0.95,
-                         warn: Callable[[str], None] = lambda m: None) -> Dict[str, Any]:
+                         warn: Callable[[str], None] = lambda m: None,
+                         not_counted: Sequence[Sequence[str]] = ()) -> Dict[str, Any]:
     """One experiment's results from its episodes (all of one experiment and task).
 
     Returns:
         experiment, task, compare, arms {arm: {per_seed {seed: {success_rate,
         stage_reach_rates [4], n_episodes}}, mean, sd, n_seeds, stage_reach_means [4]}},
-        difference (see `stats.summarize_differences`, rates as fractions) or None, and
-        provenance.
+        difference (see `stats.summarize_differences`, rates as fractions) or None,
+        provenance (with `not_counted`: the [folder, why] of episode folders left out),
+        sequential (the recomputed --stop-when-decided block or None) and
+        sequential_problem (why the folder's sequential.json was not used, or None).
     """
     folder = pathlib.Path(folder)
     names = sorted({e["experiment"] for e in episodes})
@@ -194,7 +207,10 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
             stats.mean_sd([c["stage_reach_rates"][k] for c in per_seed.values()])[0]
             for k in range(N_STAGES)]
         arms[arm] = summary
-    grid = _grid_status(folder, cells, warn)
+    block, block_problem = _sequential_block(folder, episodes, warn)
+    stopped = block is not None and block["status"] in ("decided", "futile")
+    grid = _grid_status(folder, cells, warn,
+                        poses=block["required_poses"] if stopped else None)
     if grid is None or not grid["not_run"]:   # a grid shortfall was already named above
         _warn_incomplete(folder, cells, warn)
     chosen = _choose_compare(folder, sorted(arms), compare, warn)
@@ -208,11 +224,12 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
             difference = stats.compare_arms(rates[0], rates[1], confidence)
         except ValueError as exc:
             raise ReportError(f"{folder}: {exc}") from None
+    provenance = dict(_provenance(folder, cells, grid, warn), not_counted=[list(n) for n in not_counted])
     return {"experiment": names[0], "task": tasks[0], "compare": chosen, "arms": arms,
-            "difference": difference, "provenance": _provenance(folder, cells, grid, warn),
+            "difference": difference, "provenance": provenance,
             # issue 12: per-cell intervals and the pose-paired comparison (docs/statistics.md)
             **episode_stats.episode_statistics(cells, chosen, difference, confidence),
-            "sequential": _sequential_block(folder, episodes, warn),
+            "sequential": block, "sequential_problem": block_problem,
             # the stage each episode reached (max reward 0..4): results.png's outcome matrix
             "pose_stages": {arm: {seed: {int(e["pose_index"]): int(e["score"]["max_reward"])
                                          for e in sorted(eps, key=lambda e: e["pose_index"])}
@@ -220,24 +237,47 @@ def summarize_experiment(folder, episodes: Sequence[Dict[str, Any]], compare=Non
                             for arm in sorted(cells)}}
 
 
-def _sequential_block(folder, episodes, warn) -> Optional[Dict[str, Any]]:
-    """The --stop-when-decided test recomputed from the bags with the settings of the
-    folder's sequential.json (core/sequential.py); None for a run without it."""
+def _sequential_block(folder, episodes, warn) -> Tuple[Optional[Dict[str, Any]], Optional[str]]:
+    """(the --stop-when-decided test recomputed from the bags with the settings of the
+    folder's sequential.json (core/sequential.py), why the record was not used): (None, None)
+    for a run without one. A record that is malformed, or (with a usable experiment.json) not
+    the one a run of this experiment writes, or names no pose of the compared arms' bags,
+    gives (None, the sentence) and one warning: the other statistics stand."""
+    path = pathlib.Path(folder) / sequential.RECORD_FILE
     try:
         record = sequential.read_record(folder)
     except ValueError as exc:
         warn(f"{exc}; no sequential block")
-        return None
+        return None, " ".join(str(exc).split())
     if record is None:
-        return None
+        return None, None
+    compared = [e for e in episodes if e["arm"] in record["compare"]]
+    try:
+        _, cfg = load_experiment_record(folder)
+        suite = load_experiment_suite(cfg)
+    except (ValueError, OSError):   # no usable experiment.json: checked against the bags only
+        problems = sequential.record_disagreements(
+            record, record["compare"], record["seeds"], record["pose_order"],
+            [int(e["pose_index"]) for e in compared])
+    else:
+        shared = sorted(set(cfg.arm(cfg.compare[0]).seeds) & set(cfg.arm(cfg.compare[1]).seeds)) \
+            if cfg.compare else []
+        problems = sequential.record_disagreements(
+            record, cfg.compare or [], shared, selected_pose_indices(cfg, suite),
+            [int(e["pose_index"]) for e in compared])
+    if problems:
+        problem = f"{path}: not the record of this experiment's sequential run: {'; '.join(problems)}"
+        warn(f"{problem}; no sequential block")
+        return None, problem
     block = sequential.test_from_episodes(episodes, record)
+    block["required_poses"] = sequential.required_poses(block, record)
     later = sorted({int(e["pose_index"]) for e in episodes}
                    - set(record["pose_order"][:block["poses_used"]]))
     block["poses_recorded_after_stop"] = later
     if later and block["status"] != "continue":
         warn(f"{folder}: {len(later)} pose(s) recorded beyond the sequential test's stop "
              f"(another run); the other statistics count them")
-    return block
+    return block, None
 
 
 def _warn_incomplete(folder, cells, warn) -> None:
@@ -253,14 +293,20 @@ def _warn_incomplete(folder, cells, warn) -> None:
         warn(f"{folder}: arms/seeds ran different poses; pairs are not on the same poses")
 
 
-def _grid_status(folder, cells, warn) -> Optional[Dict[str, Any]]:
+def _grid_status(folder, cells, warn, poses: Optional[Sequence[int]] = None) -> Optional[Dict[str, Any]]:
     """How much of the experiment's grid (from its experiment.json) the episodes cover:
-    {grid_episodes, recorded, not_run [[arm, seed], ...]}; None without a usable record."""
+    {grid_episodes, recorded, not_run [[arm, seed], ...], after_sequential_stop}; None
+    without a usable record. `poses`: the poses a verified sequential stop used (the grid
+    is then those poses only; `after_sequential_stop` counts the cells the stop saved)."""
     try:
         _, cfg = load_experiment_record(folder)
         grid = set(episode_grid(cfg, load_experiment_suite(cfg)))
     except (ValueError, OSError):   # ExperimentError is a ValueError
         return None
+    saved = 0
+    if poses is not None:
+        kept = {c for c in grid if c[2] in set(poses)}
+        grid, saved = kept, len(grid) - len(kept)
     recorded = {(arm, seed, int(e["pose_index"])) for arm, by_seed in cells.items()
                 for seed, eps in by_seed.items() for e in eps}
     missing = grid - recorded
@@ -268,8 +314,8 @@ def _grid_status(folder, cells, warn) -> Optional[Dict[str, Any]]:
     if missing:
         warn(f"{folder}: {len(grid) - len(missing)} of {len(grid)} grid episodes recorded; "
              f"missing episodes of {', '.join(f'{a}/seed{s}' for a, s in not_run)}")
-    return {"grid_episodes": len(grid), "recorded": len(grid & recorded),
-            "not_run": [list(c) for c in not_run]}
+    status = {"grid_episodes": len(grid), "recorded": len(grid & recorded), "not_run": [list(c) for c in not_run]}
+    return status if poses is None else dict(status, after_sequential_stop=saved)
 
 
 def _unique(values, what: str, warn) -> Any:
@@ -311,10 +357,11 @@ def build_results(experiment_dirs: Sequence, compare=None, confidence: float = 0
     """
     per_task: Dict[str, Dict[str, Any]] = {}
     for folder in experiment_dirs:
-        episodes = collect_episodes(folder, warn)
+        skipped: List[List[str]] = []
+        episodes = collect_episodes(folder, warn, not_counted=skipped)
         if not episodes:
             raise ReportError(f"{folder}: no finished episodes (episode.json) to report")
-        result = summarize_experiment(folder, episodes, compare, confidence, warn)
+        result = summarize_experiment(folder, episodes, compare, confidence, warn, not_counted=skipped)
         if result["task"] in per_task:
             raise ReportError(f"{folder}: a second experiment for task {result['task']} "
                               f"({per_task[result['task']]['experiment']} is the first); to compare "
@@ -390,6 +437,10 @@ def render_markdown(results: Dict[str, Any]) -> str:
     for task, r in results["tasks"].items():
         if r.get("sequential"):
             lines += sequential.sequential_markdown(TASK_TITLES.get(task, task), r["sequential"])
+        elif r.get("sequential_problem"):
+            lines += ["", f"## Sequential evaluation ({TASK_TITLES.get(task, task)}): not verified", "",
+                      f"**Not verified**: {r['sequential_problem']}. No stopping decision is reported; "
+                      f"the statistics above use every counted episode."]
     lines += ["", "## Per seed (success %, then stages 1-4 reached %)", "",
               "| Task | Arm | Seed | Episodes | Success | Stage 1 | Stage 2 | Stage 3 | Stage 4 |",
               "|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
@@ -410,6 +461,14 @@ def render_markdown(results: Dict[str, Any]) -> str:
         note = incomplete_note(p.get("grid"))
         if note:
             lines.append(f"- {note}")
+        if (p.get("grid") or {}).get("after_sequential_stop"):
+            lines.append(f"- {p['grid']['after_sequential_stop']} episode(s) of the experiment's grid, on the "
+                         f"poses after the sequential stop, not run (not needed by the test)")
+        skipped = p.get("not_counted") or []
+        if skipped:
+            lines.append(f"- **Not verified**: {len(skipped)} episode folder(s) here are not counted: "
+                         + "; ".join(f"{f} ({why})" for f, why in skipped[:5])
+                         + ("; ..." if len(skipped) > 5 else "") + " (`act-eval audit` checks each)")
     return "\n".join(lines) + "\n"
 
 
@@ -472,10 +531,10 @@ def plot_results(results: Dict[str, Any], path) -> pathlib.Path:
         _plot_wilson(fig.add_subplot(row[0, 1]), r.get("cell_intervals") or {}, arms,
                      round(100 * results["confidence"]), np)
     fig.tight_layout()
-    path = pathlib.Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    try:
+        return write_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def _plot_outcome_matrix(ax, title, pose_stages, np) -> None:
@@ -530,44 +589,41 @@ def _plot_wilson(ax, cell_intervals, arms, confidence_pct, np) -> None:
     ax.set_title("per seed", fontsize=9)
 
 
-def refuse_foreign_output(out_dir, files: Sequence[str], key: str, expected, what: str) -> None:
-    """Raise ReportError unless `out_dir` may take these outputs: `files[0]` (a JSON file)
-    absent with none of the other `files` present, or holding `key` == `expected`. `what`
-    names the outputs in the message ("results", "a conditions table")."""
-    out = pathlib.Path(out_dir)
-    json_path = out / files[0]
-    if os.path.lexists(json_path):
-        try:
-            old = json.loads(json_path.read_text(encoding="utf-8"))
-            old_value = old.get(key) if isinstance(old, dict) else None
-        except (OSError, ValueError):
-            old_value = None
-        if old_value == expected:
-            return
-        held = (f"{what} of {', '.join(map(str, old_value))}" if isinstance(old_value, list)
-                else f"a {files[0]} that is not readable as {what}")
-    elif any(os.path.lexists(out / name) for name in files[1:]):
-        held = f"{' / '.join(files[1:])} without a {files[0]}"
-    else:
-        return
-    raise ReportError(f"{out} holds {held}, not of {', '.join(map(str, expected))}; "
-                      f"choose another --out, or pass --force to overwrite them")
+RESULT_FILES = ("results.json", "results.md", "results.png")
+
+
+def results_identity(results: Dict[str, Any]) -> List[List[Any]]:
+    """[[experiment name, experiment hash], ...] of a results dict, one per task in order:
+    which experiments - by config, not only by name - a results.json is of."""
+    return [[r["experiment"], r["provenance"]["experiment_hash"]] for r in results["tasks"].values()]
+
+
+def _show_identity(identity) -> str:
+    return ", ".join(f"{name} (config {str(h)[:12]})" for name, h in identity)
 
 
 def check_output_folder(results: Dict[str, Any], out_dir, force: bool = False) -> None:
-    """Refuse (ReportError) to write `results` into a folder holding other results: its
-    results.json must be of the same experiments (or absent, with no results.md / .png);
-    `force` skips the check."""
-    if not force:
-        refuse_foreign_output(out_dir, ("results.json", "results.md", "results.png"), "experiments",
-                              results["experiments"], "results")
+    """Refuse (OutputError, a ValueError) to write `results` into a folder holding other
+    results: its results.json must be of the same experiments by name and config hash (or
+    absent, with no results.md / .png), and an experiment.json there (a bags folder) must be
+    of one of them; `force` skips the check."""
+    if force:
+        return
+    expected = json.loads(json.dumps(results_identity(results)))   # as results.json holds it
+    refuse_foreign_output(out_dir, RESULT_FILES, results_identity, expected, "results", _show_identity)
+    record = read_json_file(pathlib.Path(out_dir) / "experiment.json")
+    if isinstance(record, dict) and [record.get("name"), record.get("experiment_hash")] not in expected:
+        raise ReportError(f"{out_dir} is the bags folder of another experiment ({record.get('name')}, "
+                          f"config {str(record.get('experiment_hash'))[:12]}), not of "
+                          f"{_show_identity(expected)}; choose another --out, or pass --force to write there")
 
 
 def write_report(results: Dict[str, Any], out_dir) -> Tuple[pathlib.Path, ...]:
-    """Write results.json, results.md and results.png into `out_dir` (created); their paths."""
+    """Write results.json, results.md and results.png into `out_dir` (created), each replaced
+    atomically and none through a symbolic link (core/output_files.py); their paths."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    json_path, md_path = out / "results.json", out / "results.md"
-    json_path.write_text(json.dumps(results, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    md_path.write_text(render_markdown(results), encoding="utf-8")
+    refuse_links([out / name for name in RESULT_FILES])   # before any of them changes
+    json_path = write_json(out / "results.json", results, indent=2, sort_keys=False)
+    md_path = write_text(out / "results.md", render_markdown(results))
     return json_path, md_path, plot_results(results, out / "results.png")

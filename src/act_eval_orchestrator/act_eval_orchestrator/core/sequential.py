@@ -32,10 +32,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
-from typing import Any, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+
+from .output_files import write_json
 
 RECORD_FILE = "sequential.json"
 RECORD_FORMAT = "act-sequential/1"
@@ -248,27 +251,108 @@ def make_record(compare: Sequence[str], seeds: Sequence[int], pose_order: Sequen
             "prior_second_moment": float(prior_second_moment)}
 
 
+def _non_negative_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def record_shape_problem(record: Mapping[str, Any]) -> Optional[str]:
+    """Why `record` (sequential.json's parsed JSON) is not a well-formed record of this
+    format, None when it is: every key of `make_record` present with its type and bounds
+    (compare two distinct arm names, seeds and pose_order non-empty lists of distinct
+    non-negative integers, round_poses a positive integer, alpha and bet_cap in (0, 1),
+    prior_second_moment finite and > 0) and no other key."""
+    keys = {"format", "method", "compare", "seeds", "pose_order", "round_poses", "alpha", "bet_cap",
+            "prior_second_moment"}
+    if set(record) != keys:
+        missing, extra = sorted(keys - set(record)), sorted(set(record) - keys)
+        return "keys " + "; ".join(filter(None, [missing and f"missing {', '.join(missing)}",
+                                                 extra and f"unknown {', '.join(extra)}"]))
+    compare = record["compare"]
+    if not (isinstance(compare, list) and len(compare) == 2 and all(isinstance(a, str) for a in compare)
+            and compare[0] != compare[1]):
+        return f"compare must name two different arms, got {compare!r:.80}"
+    for key in ("seeds", "pose_order"):
+        values = record[key]
+        if not (isinstance(values, list) and values and all(_non_negative_int(v) for v in values)):
+            return f"{key} must be a non-empty list of non-negative integers, got {values!r:.80}"
+        if len(set(values)) != len(values):
+            repeated = sorted({v for v in values if values.count(v) > 1})
+            return f"{key} names {', '.join(map(str, repeated))} more than once"
+    if not (_non_negative_int(record["round_poses"]) and record["round_poses"] >= 1):
+        return f"round_poses must be a positive integer, got {record['round_poses']!r:.40}"
+    for key in ("alpha", "bet_cap"):
+        if not (_number(record[key]) and 0.0 < record[key] < 1.0):
+            return f"{key} must be a number in (0, 1), got {record[key]!r:.40}"
+    if not (_number(record["prior_second_moment"]) and record["prior_second_moment"] > 0.0):
+        return f"prior_second_moment must be a finite number > 0, got {record['prior_second_moment']!r:.40}"
+    if record["method"] != METHOD:
+        return f"method {record['method']!r:.80} is not this harness's"
+    return None
+
+
 def read_record(folder) -> Optional[Dict[str, Any]]:
     """The sequential record of an experiment folder; None if it has none.
-    Raises ValueError (one line) for an unreadable or malformed one."""
+    Raises ValueError (one line) for an unreadable or malformed one (`record_shape_problem`);
+    a symbolic link there is refused unread."""
     path = pathlib.Path(folder) / RECORD_FILE
-    if not path.is_file():
+    if not os.path.lexists(path):
         return None
+    if path.is_symlink() or not path.is_file():
+        raise ValueError(f"{path}: unreadable sequential record (not a regular file)")
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: unreadable sequential record ({exc})") from None
+        raise ValueError(f"{path}: unreadable sequential record ({' '.join(str(exc).split())})") from None
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         raise ValueError(f"{path}: not a sequential record of format {RECORD_FORMAT}")
-    try:
-        rebuilt = make_record(record["compare"], record["seeds"], record["pose_order"],
-                              record["round_poses"], record["alpha"], record["bet_cap"],
-                              record["prior_second_moment"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: malformed sequential record ({exc})") from None
-    if len(rebuilt["compare"]) != 2 or not all(isinstance(a, str) for a in rebuilt["compare"]):
-        raise ValueError(f"{path}: compare must name two arms")
-    return rebuilt
+    problem = record_shape_problem(record)
+    if problem:
+        raise ValueError(f"{path}: malformed sequential record ({problem})")
+    return dict(record, alpha=float(record["alpha"]), bet_cap=float(record["bet_cap"]),
+                prior_second_moment=float(record["prior_second_moment"]))
+
+
+def record_disagreements(record: Mapping[str, Any], compare: Sequence[str], shared_seeds: Sequence[int],
+                         pose_order: Sequence[int], recorded_poses=()) -> List[str]:
+    """Why a well-formed `record` is not one `act-eval run --stop-when-decided` wrote for this
+    experiment (empty when it is).
+
+    Args:
+        compare: the experiment's compared arms.
+        shared_seeds: the seeds both compared arms have (a run with --seed records a subset).
+        pose_order: the experiment's poses in the order a run records them.
+        recorded_poses: the pose indices of the compared arms' counted bags: all must be in
+            the record's pose order.
+    Returns: one sentence per disagreement (compare, seeds, pose order, bet cap, prior).
+    """
+    out = []
+    if list(record["compare"]) != list(compare):
+        out.append(f"compare {record['compare']} is not the experiment's {list(compare)}")
+    extra = sorted(set(record["seeds"]) - set(shared_seeds))
+    if extra:
+        out.append(f"seeds {extra} are not seeds of both compared arms")
+    if list(record["pose_order"]) != list(pose_order):
+        out.append(f"pose_order is not the experiment's pose order ({len(record['pose_order'])} poses "
+                   f"recorded, the experiment runs {len(pose_order)})")
+    outside = sorted(set(recorded_poses) - set(record["pose_order"]))
+    if outside:
+        out.append(f"bags of poses {outside[:10]} are not in its pose_order")
+    if float(record["bet_cap"]) != BET_CAP or float(record["prior_second_moment"]) != PRIOR_SECOND_MOMENT:
+        out.append(f"bet_cap {record['bet_cap']:g} / prior {record['prior_second_moment']:g} are not the "
+                   f"harness's {BET_CAP:g} / {PRIOR_SECOND_MOMENT:g} (a run never records others)")
+    return out
+
+
+def required_poses(test: Mapping[str, Any], record: Mapping[str, Any]) -> List[int]:
+    """The poses an experiment stopped by the test must hold (every arm x seed): the whole
+    pose order, or after a stop (decided / futile) only the poses the test used."""
+    if test["status"] in ("decided", "futile"):
+        return list(record["pose_order"][:test["poses_used"]])
+    return list(record["pose_order"])
 
 
 def write_record(folder, record: Dict[str, Any]) -> pathlib.Path:
@@ -287,8 +371,7 @@ def write_record(folder, record: Dict[str, Any]) -> pathlib.Path:
                              + "); resume with the recorded ones or use another --bags folder")
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    return path
+    return write_json(path, record, indent=1, sort_keys=True)
 
 
 def sequential_markdown(task_title: str, t: Mapping[str, Any]) -> List[str]:
@@ -316,15 +399,22 @@ def sequential_markdown(task_title: str, t: Mapping[str, Any]) -> List[str]:
     return lines
 
 
+def test_from_outcomes(outcomes: Iterable[Tuple[str, int, int, bool]], record: Mapping[str, Any]
+                       ) -> Dict[str, Any]:
+    """`sequential_test` on recorded outcomes, (arm, seed, pose_index, success) per counted bag,
+    with the recorded settings: the decision is always recomputed from what the bags hold, so a
+    resumed run, the report and the audit take the same decision."""
+    a, b = record["compare"]
+    by_arm: Dict[str, Dict[int, Dict[int, bool]]] = {a: {}, b: {}}
+    for arm, seed, pose, success in outcomes:
+        if arm in by_arm:
+            by_arm[arm].setdefault(int(seed), {})[int(pose)] = bool(success)
+    return sequential_test(by_arm[a], by_arm[b], record)
+
+
 def test_from_episodes(episodes: Sequence[Mapping[str, Any]], record: Mapping[str, Any]
                        ) -> Dict[str, Any]:
-    """`sequential_test` on scored episodes (dicts as `report.collect_episodes` returns them:
-    arm, seed, pose_index, score.success) with the recorded settings: the decision is always
-    recomputed from what the bags hold, so a resumed run takes the same decision."""
-    a, b = record["compare"]
-    outcomes: Dict[str, Dict[int, Dict[int, bool]]] = {a: {}, b: {}}
-    for e in episodes:
-        if e["arm"] in outcomes:
-            outcomes[e["arm"]].setdefault(int(e["seed"]), {})[int(e["pose_index"])] = \
-                bool(e["score"]["success"])
-    return sequential_test(outcomes[a], outcomes[b], record)
+    """`test_from_outcomes` of scored episodes (dicts as `report.collect_episodes` returns them:
+    arm, seed, pose_index, score.success)."""
+    return test_from_outcomes(((e["arm"], e["seed"], e["pose_index"], e["score"]["success"])
+                               for e in episodes), record)
