@@ -24,7 +24,7 @@ from act_sim_node.core.config import load_sim_config
 from act_sim_node.core.provenance import code_revision
 
 from .core.bagfile import is_finished_episode, remove_staging, write_episode_bag
-from .core.episode_record import FORMAT, make_episode_record
+from .core.episode_record import FORMAT, EpisodeRecordError, make_episode_record, read_episode_record
 from .core.experiment import (Episode, episode_grid, episode_relpath, experiment_hash, resolve_path,
                               selected_pose_indices)
 from .core.experiment_record import check_experiment_record, write_experiment_record
@@ -115,6 +115,38 @@ def _checkpoint_sha256_cached(path: str, version: tuple) -> str:
     from act_policy_node.core.checkpoint import checkpoint_sha256
 
     return checkpoint_sha256(path)
+
+
+def check_recorded_checkpoints(cfg, suite, bags_root, cells: List[Episode]) -> None:
+    """Refuse (ValueError, one line) to record `cells` of an (arm, seed) whose checkpoint file
+    is not the one its finished episodes served: the file's sha256 now (as episode records
+    name it) must equal the checkpoint_sha256 of every finished episode of that (arm, seed)
+    in bags_root/<experiment>, at any pose of the grid (those of other shards and earlier
+    runs included). Records that do not read are left to the report and the audit."""
+    pairs = sorted({(e.arm, e.seed) for e in unfinished(cells, bags_root, cfg)})
+    grid = episode_grid(cfg, suite)
+    for arm_name, seed in pairs:
+        arm = cfg.arm(arm_name)
+        checkpoint = policy_kind(arm.policy).checkpoint(arm, seed)
+        if checkpoint is None:
+            continue
+        served: Dict[str, int] = {}     # recorded sha256 -> first pose recorded with it
+        for e in grid:
+            folder = episode_folder(bags_root, cfg, e)
+            if (e.arm, e.seed) != (arm_name, seed) or not is_finished_episode(folder):
+                continue
+            try:
+                served.setdefault(read_episode_record(folder)["checkpoint_sha256"], e.pose_index)
+            except EpisodeRecordError:
+                continue
+        if not served:
+            continue
+        actual = _checkpoint_sha256_of(str(resolve_path(checkpoint)))
+        other = sorted((sha for sha in served if sha != actual), key=str)
+        if other:
+            raise ValueError(f"{arm_name} seed {seed}: checkpoint {checkpoint} has sha256 {actual[:12]} now, "
+                             f"but its recorded episodes (pose {served[other[0]]}) served {str(other[0])[:12]}: "
+                             f"the file was replaced since; restore it, or record into another --bags folder")
 
 
 class NodeManager:

@@ -22,7 +22,7 @@ from act_policy_node.core import numerics
 from .core.experiment import load_experiment, load_experiment_suite, parse_overrides, resolve_path
 from .core.experiment_record import check_experiment_record
 from .episode import EpisodeFailed, IncompleteRecording  # noqa: F401  (the errors of a run)
-from .grid import Selection, Shard, run_experiment, run_in_rounds
+from .grid import Selection, Shard, check_recorded_checkpoints, run_experiment, run_in_rounds
 from .ray_config import RayConfig, load_ray_config
 from .workers import run_workers
 
@@ -135,6 +135,8 @@ def run(request: RunRequest) -> dict:
     signal.signal(signal.SIGTERM, _interrupt)
 
     def run_cells(selection: Selection) -> dict:
+        # every backend and round: no episode of an (arm, seed) whose checkpoint was replaced
+        check_recorded_checkpoints(cfg, suite, bags_root, selection.cells(cfg, suite))
         if request.ray is not None:
             from .ray_workers import run_ray   # lazily: imports ray
 
