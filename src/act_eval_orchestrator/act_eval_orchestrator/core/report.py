@@ -7,6 +7,13 @@ must agree with the max_reward it records). Which two arms are compared comes fr
 `compare` argument, else `compare` in <experiment>/experiment.yaml or experiment.json (the
 resolved config beside the bags), else, with exactly two arms, their sorted names (warned).
 
+Trust: an experiment.json whose recorded hash is not its content's is refused (its grid and
+checks would be a forger's); episode folders left out are named in results.md ("Not verified");
+a sequential.json is used only when it is the record this experiment's run writes, and a
+verified early stop limits the grid to the poses the test used. Outputs are replaced atomically
+and never written through a symlink (core/output_files.py); `--out` is refused when it holds
+results of other experiments by name and config hash.
+
 Rates are fractions in results.json and percent in results.md and the plot.
 """
 from __future__ import annotations
@@ -241,8 +248,9 @@ def _sequential_block(folder, episodes, warn) -> Tuple[Optional[Dict[str, Any]],
     """(the --stop-when-decided test recomputed from the bags with the settings of the
     folder's sequential.json (core/sequential.py), why the record was not used): (None, None)
     for a run without one. A record that is malformed, or (with a usable experiment.json) not
-    the one a run of this experiment writes, or names no pose of the compared arms' bags,
-    gives (None, the sentence) and one warning: the other statistics stand."""
+    the one a run of this experiment writes, or whose pose order lacks a pose of the compared
+    arms' counted bags, gives (None, the sentence) and one warning: the other statistics stand.
+    The block's `required_poses` are the poses the grid needs after its stop (all without one)."""
     path = pathlib.Path(folder) / sequential.RECORD_FILE
     try:
         record = sequential.read_record(folder)
