@@ -117,3 +117,62 @@ def test_the_rules_keep_the_layering():
             # a core imports cores and the ROS-free rows of the contract only
             assert all(".core" in a or (a in rules and rules[a][1]) for a in allowed), row
     assert not any(a.startswith("act_policy_node.training") for a in rules["act_policy_node"][0])
+
+
+def import_graph():
+    """{module: harness modules it imports} over the three packages (lazy imports included),
+    each import resolved to the module it names (`from pkg import name` -> pkg.name when that is
+    a module, else pkg)."""
+    modules = dict(package_modules())
+    graph = {}
+    for module, path in modules.items():
+        targets = set()
+        for name in imports_of(module, path):
+            while name and name not in modules:
+                name = name.rpartition(".")[0]
+            if name and name != module and name.split(".")[0] in PACKAGES \
+                    and not module.startswith(name + "."):   # a package's own __init__ is no edge
+                targets.add(name)
+        graph[module] = targets
+    return graph
+
+
+def import_cycles(graph):
+    """Every strongly connected set of modules of more than one (Tarjan), sorted."""
+    index, low, stack, on_stack, cycles = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(cycles)
+
+
+def test_no_import_circle():
+    """No module reaches itself through imports, lazy ones included: a lazy import that hides
+    a circle is a layering fault (cut it with a module both sides can import)."""
+    assert import_cycles(import_graph()) == []
+
+
+def test_the_circle_finder_finds_a_circle():
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

@@ -26,6 +26,8 @@ from typing import Any, Callable, Dict, NamedTuple, Optional, Tuple
 
 from act_sim_node.core import safe_files
 
+from .policy_kinds import policy_kind, policy_names, recorded_executions
+
 FORMAT = "act-episode/1"
 EPISODE_FILE = "episode.json"
 #: Bounds: an episode of at most this many control steps (2000 s at 50 Hz); records this large.
@@ -101,14 +103,10 @@ def _stages(v) -> Optional[str]:
 
 
 def _policy(v) -> Optional[str]:
-    from .policy_kinds import policy_names
-
     return _text(64, choices=policy_names())(v)
 
 
 def _execution(v) -> Optional[str]:
-    from .policy_kinds import recorded_executions
-
     return _text(32, choices=recorded_executions())(v)
 
 
@@ -349,8 +347,6 @@ def experiment_disagreements(record: Dict[str, Any], cfg, sim_config: Optional[D
     execution settings, episode length, record mode, and the sim config (cameras included) with
     the cameras of frame_sha256. An arm not in the experiment is named alone.
     """
-    from .policy_kinds import policy_kind
-
     try:
         arm = cfg.arm(record["arm"])
     except KeyError:

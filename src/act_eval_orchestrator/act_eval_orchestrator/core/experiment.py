@@ -31,7 +31,6 @@ import copy
 import dataclasses
 import hashlib
 import json
-import os
 import pathlib
 import re
 from typing import Any, Dict, Iterable, List, NamedTuple, Optional, Union
@@ -44,6 +43,7 @@ from act_sim_node.core.typed_config import ConfigError, check_fields, load_confi
 from act_sim_node.core.typed_config import parse_overrides as parse_key_values
 
 from .episode_record import RECORD_IMAGE_MODES
+from .paths import repo_root, resolve_path  # noqa: F401  (resolve_path: experiment.resolve_path callers)
 from .policy_kinds import policy_kind, policy_names
 from .pose_suite import SuiteError, load_pose_suite
 
@@ -375,17 +375,6 @@ class Episode(NamedTuple):
     arm: str
     seed: int
     pose_index: int
-
-
-def repo_root(root=None) -> pathlib.Path:
-    """`root` if given, else $ACT_HARNESS_ROOT, else the working directory."""
-    return pathlib.Path(root if root is not None else os.environ.get("ACT_HARNESS_ROOT", "."))
-
-
-def resolve_path(path: str, root=None) -> pathlib.Path:
-    """A config path made absolute against the repository root (absolute paths unchanged)."""
-    p = pathlib.Path(path)
-    return p if p.is_absolute() else repo_root(root) / p
 
 
 def parse_overrides(items: Optional[Iterable[str]]) -> Dict[str, Any]:

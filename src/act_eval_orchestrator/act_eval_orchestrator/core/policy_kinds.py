@@ -23,10 +23,10 @@ import numpy as np
 
 from act_policy_node.core.execution import MODES as EXECUTION_MODES
 
+from .paths import resolve_path
+
 
 def _resolve(path: str, root=None):
-    from .experiment import resolve_path  # lazily: experiment.py derives POLICIES from here
-
     return resolve_path(path, root)
 
 

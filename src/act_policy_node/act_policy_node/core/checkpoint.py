@@ -24,15 +24,13 @@ from act_sim_node.core.provenance import code_revision as _shared_code_revision
 from act_sim_node.core.staging import process_umask
 
 from .config import PolicyConfig, config_from_dict
+from .errors import CheckpointError
+from .lerobot_checkpoint import lerobot_checkpoint_sha256
 from .model import ACT, count_parameters
 from .normalization import NormStats
 
 FORMAT = "act-policy-checkpoint/1"
 STATE_FORMAT = "act-policy-train-state/1"
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot be used: missing, unreadable, or not matching its config."""
 
 
 @dataclass
@@ -88,8 +86,6 @@ def checkpoint_sha256(path) -> str:
     """The checkpoint's identity: sha256 over the bytes of <stem>.safetensors + <stem>.json.
     A folder is a LeRobot pretrained_model: its identity as lerobot_checkpoint computes it."""
     if Path(path).is_dir():
-        from .lerobot_checkpoint import lerobot_checkpoint_sha256  # (it imports this module)
-
         return lerobot_checkpoint_sha256(path)
     return _sha256_of(*checkpoint_paths(path))
 

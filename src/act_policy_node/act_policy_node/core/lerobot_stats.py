@@ -23,7 +23,7 @@ from safetensors.torch import load_file
 
 from act_sim_node.core import safe_files
 
-from .checkpoint import CheckpointError
+from .errors import CheckpointError
 
 CONFIG, WEIGHTS = "config.json", "model.safetensors"
 PREPROCESSOR, POSTPROCESSOR = "policy_preprocessor.json", "policy_postprocessor.json"
