@@ -49,7 +49,12 @@ def _worker_main(cfg, suite, bags_root: str, selection: Selection, log_path: str
     log) or 130 (interrupted)."""
     die_with_parent(parent_pid)
     signal.signal(signal.SIGTERM, _interrupt)
-    log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC, 0o644)
+    try:   # never through a symlink planted at the log's path
+        log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        print(f"error: {log_path}: cannot open the worker log ({exc.strerror}; a symlink there is refused)",
+              file=sys.stderr, flush=True)
+        sys.exit(2)
     for fd in (1, 2):
         os.dup2(log, fd)   # also what native code (rclpy, DDS) prints
     try:
