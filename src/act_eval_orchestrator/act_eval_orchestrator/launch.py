@@ -15,6 +15,7 @@ import fcntl
 import functools
 import os
 import pathlib
+import re
 import signal
 import stat
 import subprocess
@@ -192,6 +193,77 @@ def remove_orphaned_shm(paths) -> list:
                 os.unlink(victim)
                 removed.append(victim)
             except FileNotFoundError:
+                pass
+    return removed
+
+
+#: Fast DDS files: `fastrtps_<16 hex>` (a segment) and `fastrtps_port<N>` (a port), each with
+#: a lock file `_el` or `_sl` that a live owner holds an flock on while it has the file open; a
+#: port also has `sem.fastrtps_port<N>_mutex`.
+_SHM_BASE = re.compile(r"^fastrtps_(port\d{1,5}|[0-9a-z]{16})$")
+_SHM_LOCK = re.compile(r"^fastrtps_(port\d{1,5}|[0-9a-z]{16})_(el|sl)$")
+
+
+def _lock_is_held(path: str) -> bool:
+    """Whether some process holds an flock on `path` (tried with a non-blocking exclusive
+    flock of our own, released at once); a file we cannot open counts as held."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
+def _mapped_below(folder: str) -> set:
+    """Paths of files in `folder` that some live process maps (from every /proc/<pid>/maps
+    this user can read)."""
+    prefix = folder.rstrip("/") + "/"
+    mapped = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/maps") as f:
+                    mapped |= {line.split()[-1] for line in f if prefix in line}
+            except OSError:
+                continue
+    return mapped
+
+
+def remove_dead_owner_shm(shm_dir: str = SHM_DIR) -> list:
+    """Remove the Fast DDS segments and ports in `shm_dir` whose owners died without cleaning
+    up (kill -9, a lost Ray actor's nodes): those whose lock file no process holds (the test
+    `fastdds shm clean` makes), and those without a lock file that no live process maps (a
+    port whose listener closed while a dead sender still counted as its user). Each goes with
+    its lock file and, for a port, its mutex. Files of other users (not ours to unlink) stay.
+    Returns the removed paths."""
+    try:
+        names = set(os.listdir(shm_dir))
+    except OSError:
+        return []
+    dead = []
+    for name in sorted(names):
+        match = _SHM_LOCK.match(name)
+        if match and not _lock_is_held(os.path.join(shm_dir, name)):
+            dead.append((name[:-3], name))
+    lockless = [name for name in sorted(names) if _SHM_BASE.match(name)
+                and f"{name}_el" not in names and f"{name}_sl" not in names]
+    if lockless:
+        mapped = _mapped_below(shm_dir)
+        dead += [(name, None) for name in lockless if os.path.join(shm_dir, name) not in mapped]
+    removed = []
+    for base, lock in dead:
+        victims = [base, lock] + ([f"sem.{base}_mutex"] if base.startswith("fastrtps_port") else [])
+        for victim in filter(None, victims):
+            try:
+                os.unlink(os.path.join(shm_dir, victim))
+                removed.append(os.path.join(shm_dir, victim))
+            except OSError:   # gone already, or another user's
                 pass
     return removed
 
