@@ -16,7 +16,8 @@ where a real host runs one raylet. So the script also prints what Ray's own proc
 while idle (CPU seconds per second, from /proc, over --idle-s) for that cluster and for a
 single-node Ray of 2 CPUs (one host's share), and then runs `--ray --actors 2` once more on
 the single node: the overhead that one host of a real cluster pays. The load average before
-and after is printed: on a shared machine the figures move with it.
+and after is printed: on a shared machine the figures move with it. Both clusters listen on
+127.0.0.1 only (ray_cluster.start_cluster; checked after the start).
 """
 import argparse
 import json
@@ -60,6 +61,19 @@ def idle_daemon_load(seconds: float) -> float:
     return (cpu_seconds(pids) - before) / seconds
 
 
+def bound_addresses(cluster) -> str:
+    """Where the cluster's processes listen (ray_cluster.listening_sockets); SystemExit if any
+    socket is on an address other than loopback."""
+    from act_eval_orchestrator.ray_cluster import listening_sockets
+    from act_eval_orchestrator.ray_config import is_loopback
+
+    sockets = listening_sockets(cluster.processes())
+    exposed = sorted({f"{ip}:{port}" for _, _, ip, port in sockets if not is_loopback(ip)})
+    if exposed:
+        raise SystemExit(f"bench_ray: the Ray cluster listens beyond loopback: {', '.join(exposed)}")
+    return f"its {len(sockets)} listening sockets are all on loopback"
+
+
 def commit_cost(bag_dir: pathlib.Path, tmp: pathlib.Path, repeats: int = 3):
     """(median seconds, MiB) the driver spends committing one such episode (write_episode_bag of
     the messages and record an actor returns): the driver's serial work per episode."""
@@ -96,6 +110,7 @@ def main() -> int:
     cluster = start_cluster(worker_nodes=2, object_store_mb=100)
     try:
         print(f"  Ray cluster start-up (head + 2 worker nodes): {time.perf_counter() - started:.1f} s", flush=True)
+        print(f"  {bound_addresses(cluster)}", flush=True)
         idle_three = idle_daemon_load(args.idle_s)
         print(f"  its Ray processes while idle: {idle_three:.3f} CPU-s/s over {args.idle_s:.0f} s", flush=True)
         configs = [("local --workers 1", ["--workers", 1]),
@@ -114,6 +129,7 @@ def main() -> int:
         cluster.shutdown()
     single = start_cluster(worker_nodes=0, object_store_mb=100, head_cpus=2)
     try:
+        print(f"  single-node Ray: {bound_addresses(single)}", flush=True)
         idle_one = idle_daemon_load(args.idle_s)
         print(f"  single-node Ray (2 CPUs) while idle: {idle_one:.3f} CPU-s/s", flush=True)
         label = "ray 1-node --actors 2"

@@ -5,6 +5,7 @@ No Ray import here: the config is read and checked before anything connects.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 from typing import Iterable, Optional
 
 from act_sim_node.core.typed_config import (ConfigError, build_config, load_yaml_mapping, merge_overrides,
@@ -13,6 +14,20 @@ from act_sim_node.core.typed_config import (ConfigError, build_config, load_yaml
 from .core.experiment import resolve_path
 
 COMMIT_MODES = ("auto", "driver", "actors")
+#: (key, value) of the Ray node label that marks a cluster started for this project: its head
+#: is started with `ray start --head --labels act-harness=1` (docs/scaling.md), the test and
+#: benchmark clusters with the same label. `--ray auto` uses only a cluster whose head has it.
+PROJECT_LABEL = ("act-harness", "1")
+
+
+def is_loopback(host: str) -> bool:
+    """127.0.0.0/8, ::1, an IPv4-mapped loopback address (::ffff:127.0.0.1) or "localhost"."""
+    try:
+        address = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        return host == "localhost"
+    mapped = getattr(address, "ipv4_mapped", None)
+    return (mapped or address).is_loopback
 
 
 @dataclasses.dataclass
@@ -20,9 +35,10 @@ class RayConfig:
     """How a run uses a Ray cluster.
 
     Fields:
-        address: "auto" (the cluster this host joined with `ray start`), "local" (a private
-            one-machine instance for this run) or HOST:PORT of the head's GCS (`ray://HOST:PORT`
-            for Ray Client).
+        address: "auto" (the cluster this host joined with `ray start`, if its head has
+            PROJECT_LABEL), "local" (a private one-machine instance for this run, on
+            127.0.0.1) or HOST:PORT of the head's GCS, any cluster (`ray://HOST:PORT` for Ray
+            Client).
         actors: number of Ray actors; each starts its own sim + policy node pair.
         num_cpus: CPUs Ray reserves per actor (> 0; its two node processes run on them).
         num_gpus: GPUs per actor (>= 0); the policy node inherits the actor's CUDA_VISIBLE_DEVICES.
