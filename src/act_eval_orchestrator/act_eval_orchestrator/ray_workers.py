@@ -25,11 +25,11 @@ re-sends the call: the driver decides where the episode reruns, never twice in t
 from __future__ import annotations
 
 import dataclasses
-import logging
 import os
 import pathlib
 import re
 import socket
+import sys
 import time
 import uuid
 from typing import Dict, List, Optional, Tuple
@@ -43,11 +43,10 @@ from .core.experiment_record import check_experiment_record, write_experiment_re
 from .core.policy_kinds import policy_kind
 from .episode import FIRST_STEP_TIMEOUT_S, HANG_TIMEOUT_S, MAX_EPISODE_ATTEMPTS, EpisodeFailed
 from .grid import CellRunner, Selection, episode_folder, remove_stale_staging, sim_settings, unfinished
-from .launch import lock_dir
+from .launch import lock_dir, remove_dead_owner_shm
 from .ray_config import RayConfig
+from .ray_join import HeadLost, HeadWatch, check_resources, connect, error_cause, usable_nodes
 
-#: Seconds to wait for a TCP connection to the head before calling it unreachable.
-CONNECT_TIMEOUT_S = 5.0
 #: No actor ready (created, answering) for this long while work remains: the run stops.
 START_TIMEOUT_S = 2 * FIRST_STEP_TIMEOUT_S
 #: Heartbeat period of the driver's hang watch (seconds).
@@ -89,11 +88,14 @@ class EpisodeActor:
             self.logs = lock_dir() / "ray_logs" / cfg.name / f"actor{index}-{os.getpid()}"
         self.runner: Optional[CellRunner] = None
         self._phase = ("idle", time.monotonic(), FIRST_STEP_TIMEOUT_S)
+        # Fast DDS files of dead processes on this host, e.g. the nodes of an actor lost before
+        # this one (Ray restarts an actor here after a kill) or of a run that lost its head.
+        self.shm_removed = len(remove_dead_owner_shm())
 
     def ready(self) -> dict:
         """Where this actor runs (answered once it is constructed)."""
         return {"host": self.host, "pid": os.getpid(), "shared": self.shared, "logs": str(self.logs),
-                "node_id": ray.get_runtime_context().get_node_id()}
+                "node_id": ray.get_runtime_context().get_node_id(), "shm_removed": self.shm_removed}
 
     def _set_phase(self, name: str, allowed_s: float) -> None:
         self._phase = (name, time.monotonic(), allowed_s)
@@ -146,79 +148,16 @@ class EpisodeActor:
         self._set_phase("idle", FIRST_STEP_TIMEOUT_S)
         return out
 
-    def close(self) -> None:
+    def close(self) -> int:
+        """Stop the nodes, then remove the Fast DDS files of dead processes on this host (the
+        nodes of actors lost during the run); returns how many files were removed."""
         if self.runner is not None:
             self.runner.close()
             self.runner = None
+        return len(remove_dead_owner_shm())
 
 
 # ---------------------------------------------------------------------------- the driver
-def _one_line(text) -> str:
-    return " ".join(str(text).split())
-
-
-def parse_address(address: str) -> Tuple[str, int]:
-    """(host, port) of "HOST:PORT" or "ray://HOST:PORT"; ValueError (one line) otherwise."""
-    match = re.fullmatch(r"(?:ray://)?(\[[^\]]+\]|[^:/\s]+):(\d{1,5})", address)
-    if not match or not 0 < int(match.group(2)) < 65536:
-        raise ValueError(f"--ray {address!r}: expected auto, local or HOST:PORT (the head's GCS port, "
-                         f"6379 by default)")
-    return match.group(1).strip("[]"), int(match.group(2))
-
-
-def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-    """RuntimeError naming the host and cause when nothing listens at HOST:PORT (Ray itself
-    would retry for a minute or more before giving up)."""
-    host, port = parse_address(address)
-    try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            pass
-    except socket.timeout:
-        raise RuntimeError(f"--ray {address}: Ray head {host} unreachable: no answer on port {port} "
-                           f"within {timeout_s:g} s") from None
-    except OSError as exc:
-        raise RuntimeError(f"--ray {address}: Ray head {host} unreachable: "
-                           f"{exc.strerror or _one_line(exc)} (port {port})") from None
-
-
-def connect(rc: RayConfig) -> None:
-    """ray.init for `rc.address`; RuntimeError (one line naming the host) if that fails."""
-    quiet = {"logging_level": logging.ERROR, "log_to_driver": False}
-    if rc.address == "local":
-        # A busy machine can take longer than Ray's 30 s to start a raylet; no usage reports.
-        os.environ.setdefault("RAY_raylet_start_wait_time_s", "120")
-        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-        ray.init(address="local", num_cpus=max(1, int(round(rc.actors * rc.num_cpus + 0.499))),
-                 num_gpus=int(round(rc.actors * rc.num_gpus + 0.499)), include_dashboard=False,
-                 object_store_memory=rc.local_object_store_mb * 2 ** 20, **quiet)
-        return
-    if rc.address != "auto":
-        check_reachable(rc.address)
-    try:
-        ray.init(address=rc.address, **quiet)
-    except ConnectionError as exc:
-        if rc.address == "auto":
-            raise RuntimeError(f"--ray auto: no running Ray cluster found on {socket.gethostname()} "
-                               f"(start one with `ray start --head`, or give --ray HOST:PORT or "
-                               f"--ray local; docs/scaling.md)") from None
-        raise RuntimeError(f"--ray {rc.address}: cannot join the Ray cluster: {_one_line(exc)[:300]}") from None
-
-
-def check_resources(rc: RayConfig) -> int:
-    """How many actors the cluster can hold at once (at least 1, else RuntimeError naming what
-    is missing)."""
-    total = ray.cluster_resources()
-    cpus, gpus = float(total.get("CPU", 0.0)), float(total.get("GPU", 0.0))
-    fit = int(cpus // rc.num_cpus)
-    if rc.num_gpus > 0:
-        fit = min(fit, int(gpus // rc.num_gpus))
-    if fit < 1:
-        raise RuntimeError(f"the Ray cluster has {cpus:g} CPU(s) and {gpus:g} GPU(s) in all; one actor "
-                           f"asks for {rc.num_cpus:g} CPU(s) and {rc.num_gpus:g} GPU(s) (--ray-set "
-                           f"num_cpus=... / num_gpus=...)")
-    return fit
-
-
 def _error_host(exc, fallback: str) -> str:
     """The host a Ray error came from (RayTaskError knows its ip), else `fallback`."""
     for candidate in (exc, getattr(exc, "cause", None)):
@@ -227,18 +166,6 @@ def _error_host(exc, fallback: str) -> str:
             return str(ip)
     match = re.search(r"\bip[=:]\s*([0-9a-fA-F.:]+)", str(exc))
     return match.group(1) if match else fallback
-
-
-def _cause(exc) -> str:
-    """The first line that says why, from a Ray error (its wrapped exception when there is one)."""
-    inner = getattr(exc, "cause", None)
-    if isinstance(exc, RayTaskError) and isinstance(inner, BaseException):
-        return f"{type(inner).__name__}: {_one_line(inner)}"[:400]
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    for ln in reversed(lines):   # a Python traceback inside: its last line is the exception
-        if re.match(r"^[A-Za-z_][\w.]*(Error|Exception)\b", ln):
-            return ln[:400]
-    return _one_line(exc)[:400]
 
 
 def _death_reason(exc: RayActorError) -> str:
@@ -274,12 +201,13 @@ class RayRun:
     node already serves), results are committed, lost cells go back in the queue."""
 
     def __init__(self, cfg, suite, bags_root: pathlib.Path, todo: List[Episode], rc: RayConfig,
-                 commit: str, probe: Optional[str], bar, revision: str):
+                 commit: str, probe: Optional[str], bar, revision: str, watch: HeadWatch,
+                 node_ids: Optional[List[str]] = None):
         self.cfg, self.suite, self.bags_root, self.rc, self.commit = cfg, suite, bags_root, rc, commit
         self.queue: List[Episode] = list(todo)
         self.keys = {episode_key(cfg, e): e for e in todo}
         self.lost: Dict[Episode, int] = {}
-        self.bar, self.revision = bar, revision
+        self.bar, self.revision, self.watch = bar, revision, watch
         self.recorded = self.duplicates = self.rescheduled = 0
         self.last_event = time.monotonic()
         self.ever_ready = False
@@ -287,6 +215,8 @@ class RayRun:
         remote = ray.remote(concurrency_groups={"watch": 1})(EpisodeActor)
         options = dict(num_cpus=rc.num_cpus, num_gpus=rc.num_gpus, max_restarts=rc.max_restarts,
                        max_task_retries=0)
+        if node_ids is not None:   # some nodes were left out (usable_nodes): actors go to, and restart on, these
+            options["label_selector"] = {"ray.io/node-id": f"in({','.join(node_ids)})"}
         self.slots = [_Slot(i, remote.options(**options).remote(cfg, suite, i, str(bags_root), probe))
                       for i in range(rc.actors)]
         for slot in self.slots:
@@ -331,7 +261,7 @@ class RayRun:
 
     def _fatal_host(self, slot: _Slot, exc) -> RuntimeError:
         host = _error_host(exc, slot.host)
-        return RuntimeError(f"actor {slot.index} on {host}: {_cause(exc)}")
+        return RuntimeError(f"actor {slot.index} on {host}: {error_cause(exc)}")
 
     # -- results
     def _on_ready(self, slot: _Slot) -> None:
@@ -343,12 +273,15 @@ class RayRun:
         except RayActorError as exc:
             if getattr(exc, "actor_init_failed", False) or _is_creation_error(exc):
                 raise RuntimeError(f"actor {slot.index} on {_error_host(exc, slot.host)} could not start: "
-                                   f"{_cause(exc)} (is the project installed there and env.sh sourced "
+                                   f"{error_cause(exc)} (is the project installed there and env.sh sourced "
                                    f"before `ray start`? docs/scaling.md)") from None
             slot.state, slot.ready_ref = "dead", None   # restarts used up
             self.bar.write(f"actor {slot.index} on {slot.host}: gone for good, {_death_reason(exc)}")
             return
         slot.host, slot.state, slot.ready_ref = info["host"], "idle", None
+        if info.get("shm_removed"):
+            self.bar.write(f"{info['host']}: removed {info['shm_removed']} Fast DDS shared-memory file(s) "
+                           f"of dead processes")
         self.ever_ready = True
         self.last_event = time.monotonic()
 
@@ -402,8 +335,13 @@ class RayRun:
 
     def _watch(self) -> None:
         """Heartbeats for busy actors: one whose heartbeat stays unanswered ACTOR_SILENCE_S
-        (frozen process) or reports no progress within its allowance (see `_on_beat`) is hung."""
+        (frozen process) or reports no progress within its allowance (see `_on_beat`) is hung.
+        While the head does not answer, no actor is judged: silence may be the head's loss."""
         now = time.monotonic()
+        if not self.watch.answering():
+            for slot in self.slots:   # the silence clocks start again when the head is back
+                slot.last_answer = slot.beat_sent = now
+            return
         for slot in self.slots:
             if slot.state != "busy":
                 continue
@@ -415,6 +353,7 @@ class RayRun:
 
     def run(self) -> None:
         while self.keys:
+            self.watch.check()
             self._dispatch()
             refs = {}
             for slot in self.slots:
@@ -448,8 +387,12 @@ class RayRun:
 
     def stop(self) -> None:
         """Close the idle actors (each stops its nodes and removes the shared-memory segments
-        they leave, as a local worker does), then kill every actor (the node processes of a busy
-        or hung one die with it) and wait until they are gone."""
+        they leave, as a local worker does, and those of dead processes on its host), then kill
+        every actor (the node processes of a busy or hung one die with it) and wait until they
+        are gone. Nothing to do once the head is lost: Ray cannot reach the actors any more,
+        and each node's raylet ends its own when it loses the head."""
+        if self.watch.lost:
+            return
         closing = [slot.actor.close.remote() for slot in self.slots if slot.state == "idle"]
         if closing:
             ray.wait(closing, num_returns=len(closing), timeout=CLOSE_TIMEOUT_S, fetch_local=False)
@@ -495,11 +438,17 @@ def run_ray(cfg, suite, bags_root, selection: Selection, rc: RayConfig, progress
     summary = {"grid": len(grid), "skipped": len(grid) - len(todo), "recorded": 0, "bags": str(folder)}
     if not todo:
         return summary
-    connect(rc)
+    gcs, cluster_text = connect(rc)
+    print(cluster_text, flush=True)
     probe = None
     run = None
+    watch = HeadWatch(gcs)
+    revision = code_revision(mark_dirty=True)
     try:
-        fit = check_resources(rc)
+        check_resources(rc)
+        nodes, left_out = usable_nodes(rc, revision,
+                                       lambda line: print(f"act-eval run: warning: {line}", file=sys.stderr))
+        fit = check_resources(rc, nodes)
         write_experiment_record(cfg, folder)
         remove_stale_staging(todo, bags_root, cfg)
         for stale in folder.glob(f"{STAGING_PREFIX}ray-probe-*"):   # of a driver killed with -9
@@ -511,9 +460,14 @@ def run_ray(cfg, suite, bags_root, selection: Selection, rc: RayConfig, progress
                   desc=f"{cfg.name} ray x{rc.actors}") as bar:
             if fit < rc.actors:
                 bar.write(f"note: the cluster holds {fit} actor(s) at a time of the {rc.actors} asked for")
-            run = RayRun(cfg, suite, bags_root, todo, rc, rc.commit,
-                         None if probe is None else str(probe), bar, code_revision(mark_dirty=True))
-            run.run()
+            run = RayRun(cfg, suite, bags_root, todo, rc, rc.commit, None if probe is None else str(probe),
+                         bar, revision, watch, node_ids=nodes if left_out else None)
+            try:
+                run.run()
+            except HeadLost as exc:
+                raise RuntimeError(f"{exc}; the {run.recorded} episode(s) recorded before are kept; once the "
+                                   f"cluster is back, rerun the same command to record the other "
+                                   f"{len(run.keys)} (finished ones are skipped)") from None
         summary["recorded"] = run.recorded
         if run.rescheduled:
             summary["rescheduled"] = run.rescheduled
@@ -524,7 +478,8 @@ def run_ray(cfg, suite, bags_root, selection: Selection, rc: RayConfig, progress
             run.stop()
         if probe is not None:
             probe.unlink(missing_ok=True)
-        ray.shutdown()
+        if not watch.lost:
+            ray.shutdown()
         remove_stale_staging(grid, bags_root, cfg)   # every writer is gone: leftovers of killed ones
     return summary
 
