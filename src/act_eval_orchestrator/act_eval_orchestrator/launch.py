@@ -115,7 +115,13 @@ class NodeProcess:
         self.name = f"{package}/{executable}"
         self.log_path = pathlib.Path(log_path)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self._log = open(self.log_path, "w")
+        # never through a symlink planted at the log's path (OSError, one line)
+        try:
+            fd = os.open(self.log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise OSError(f"{self.log_path}: cannot open the node log ({exc.strerror}; a symlink there is "
+                          f"refused)") from None
+        self._log = os.fdopen(fd, "w")
         self.proc = subprocess.Popen(args, stdout=self._log, stderr=subprocess.STDOUT,
                                      env=env or dict(os.environ), start_new_session=True,
                                      pass_fds=tuple(hold),
