@@ -355,3 +355,20 @@ def test_a_deep_train_state_json_is_a_checkpoint_error(tmp_path):
     stem.with_name("last.state.safetensors").write_bytes(b"")
     with pytest.raises(CheckpointError, match="nesting depth"):
         load_train_state(stem, torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1))
+
+
+def test_deep_records_in_a_bags_folder_are_one_line_errors(tmp_path):
+    """experiment.json, sequential.json and a bag's /harness/episode payload are read within
+    the bounds: a deeply nested one is a ValueError naming the file, never a RecursionError."""
+    from act_eval_orchestrator.core import sequential
+    from act_eval_orchestrator.core.experiment_record import load_experiment_record
+
+    deep = "[" * 300_000
+    (tmp_path / "experiment.json").write_text(deep)
+    with pytest.raises(ValueError, match="experiment.json: not a valid experiment record .*nesting depth"):
+        load_experiment_record(tmp_path)
+    (tmp_path / sequential.RECORD_FILE).write_text(deep)
+    with pytest.raises(ValueError, match="unreadable sequential record .*nesting depth"):
+        sequential.read_record(tmp_path)
+    with pytest.raises(ValueError, match="nesting depth"):
+        safe_files.parse_json(deep, "/harness/episode", ValueError)

@@ -8,7 +8,6 @@ processes), runner.py (the `act-eval run` command).
 """
 from __future__ import annotations
 
-import json
 import time
 from typing import List, Optional
 
@@ -21,6 +20,7 @@ from std_srvs.srv import Trigger
 
 from act_sim_node.contract import stamps
 from act_sim_node.contract.spin import make_executor
+from act_sim_node.core import safe_files
 
 from .launch import NodeProcess
 from .recorder import EpisodeRecorder
@@ -129,7 +129,7 @@ class Controller:
         if not reply.success:
             raise ValueError(f"sim refused the reset: {reply.message}")
         try:
-            info = json.loads(reply.message)
+            info = safe_files.parse_json(reply.message, "the sim's reset answer", ValueError)
         except ValueError:
             info = None
         episode = info.get("episode") if isinstance(info, dict) else None

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import collections
 import hashlib
-import json
 import os
 import pathlib
 import stat
@@ -316,8 +315,8 @@ def check_structure(rec, episode: Dict[str, Any], metadata: Dict[str, Any]) -> L
                     f"{len(rec['harness'])} {EPISODE_TOPIC} messages, expected 1"))
     else:
         try:
-            inside = json.loads(rec["harness"][0])
-        except json.JSONDecodeError:
+            inside = safe_files.parse_json(rec["harness"][0], EPISODE_TOPIC, ValueError)
+        except ValueError:   # not JSON, or nested beyond the bound
             inside = None
         if inside != episode:
             keys = sorted(k for k in set(inside or {}) | set(episode)

@@ -15,6 +15,7 @@ import pathlib
 from typing import Any, Dict, Optional, Tuple
 
 from act_policy_node.core import numerics
+from act_sim_node.core import safe_files
 
 from .experiment import ExperimentConfig, ExperimentError, experiment_hash
 from .output_files import write_json
@@ -27,16 +28,22 @@ def experiment_record(cfg: ExperimentConfig) -> Dict[str, Any]:
     return {"experiment_hash": experiment_hash(cfg), **cfg.to_dict()}
 
 
+def _read_record(path: pathlib.Path) -> Any:
+    """experiment.json's JSON value, read within the file bounds (safe_files); ValueError
+    (one line) for a file that is not one."""
+    try:
+        return safe_files.read_json(path, ValueError)
+    except ValueError as exc:
+        raise ValueError(f"{path}: not a valid experiment record ({str(exc).removeprefix(f'{path}: ')})") from None
+
+
 def check_experiment_record(cfg: ExperimentConfig, folder) -> None:
     """Raise ValueError (one line) if `folder` holds an experiment.json of another config;
     a folder without one passes."""
     path = pathlib.Path(folder) / RECORD_FILE
     if not path.is_file():
         return
-    try:
-        old = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a valid experiment record ({exc})") from None
+    old = _read_record(path)
     old_hash = old.get("experiment_hash") if isinstance(old, dict) else None
     if old_hash != experiment_hash(cfg):
         raise ValueError(f"{folder} holds episodes of a different config named {cfg.name!r} "
@@ -77,7 +84,7 @@ def load_experiment_record(exp_dir) -> Tuple[Dict[str, Any], ExperimentConfig]:
     if not path.is_file():
         raise ValueError(f"{exp_dir}: not an experiment folder (no experiment.json)")
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
+        record = _read_record(path)
         cfg = ExperimentConfig.from_record(record)
     except (json.JSONDecodeError, UnicodeDecodeError, TypeError, AttributeError) as exc:
         raise ValueError(f"{path}: not a valid experiment record ({exc})") from None

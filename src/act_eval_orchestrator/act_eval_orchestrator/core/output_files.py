@@ -20,6 +20,8 @@ import secrets
 import stat
 from typing import Any, BinaryIO, Callable, Optional, Sequence
 
+from act_sim_node.core import safe_files
+
 
 class OutputError(ValueError):
     """An output the orchestrator may not write; the message is one line naming the path."""
@@ -86,7 +88,7 @@ def read_json_file(path) -> Optional[Any]:
         path = pathlib.Path(path)
         if not stat.S_ISREG(os.lstat(path).st_mode):
             return None
-        return json.loads(path.read_text(encoding="utf-8"))
+        return safe_files.read_json(path, ValueError, follow_symlinks=False)
     except (OSError, ValueError):
         return None
 

@@ -30,13 +30,14 @@ E_N (1 + c)^(poses left) < 1/alpha the test cannot reject any more and the run s
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import pathlib
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+
+from act_sim_node.core import safe_files
 
 from .output_files import write_json
 
@@ -304,8 +305,8 @@ def read_record(folder) -> Optional[Dict[str, Any]]:
     if path.is_symlink() or not path.is_file():
         raise ValueError(f"{path}: unreadable sequential record (not a regular file)")
     try:
-        record = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        record = safe_files.read_json(path, ValueError, follow_symlinks=False)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ValueError(f"{path}: unreadable sequential record ({' '.join(str(exc).split())})") from None
     if not isinstance(record, dict) or record.get("format") != RECORD_FORMAT:
         raise ValueError(f"{path}: not a sequential record of format {RECORD_FORMAT}")
