@@ -45,12 +45,8 @@ def _cmd_demos(args) -> int:
 def _print_dataset_summary(folder: pathlib.Path) -> None:
     import h5py
 
-    manifest = safe_files.read_json(folder / "manifest.json", ValueError)
-    episodes = manifest.get("episodes") if isinstance(manifest, dict) else None
-    if not isinstance(episodes, list) or not all(isinstance(e, dict) and isinstance(e.get("file"), str)
-                                                 for e in episodes):
-        raise ValueError(f"{folder / 'manifest.json'}: not a dataset manifest (no list of episode files)")
-    files = [folder / e["file"] for e in episodes]
+    manifest = safe_files.read_json(folder / "manifest.json", ValueError)   # bounded: one line
+    files = [folder / e["file"] for e in manifest["episodes"]]
     size_mb = sum(f.stat().st_size for f in files) / 1e6
     print(f"  dataset {folder}: {len(files)} episodes, task {manifest['task']}, "
           f"{manifest['episode_length_steps']} steps each, {size_mb:.1f} MB, "
