@@ -102,7 +102,10 @@ def replay(bag, tmp_path, *args, timeout=60, signal_after=None):
         proc = subprocess.Popen([sys.executable, "-m", "act_eval_orchestrator.cli", "replay", str(bag),
                                  "--publish", "--wait-for-subscriber", "0", *args],
                                 stdout=subprocess.PIPE, stderr=err, text=True,
-                                env=dict(os.environ, TMPDIR=str(tmpdir)))
+                                env=dict(os.environ, TMPDIR=str(tmpdir)),
+                                # SIGINT at its default even where the test run inherited it
+                                # ignored (a background job of a shell without job control)
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         most_in_tmp, segments, mapped_at = 0, set(), None
         try:
             while proc.poll() is None and time.monotonic() - started < timeout:
