@@ -102,7 +102,8 @@ def test_a_managed_policy_node_answers_only_when_active_and_serves_a_new_checkpo
         tmp_path, start_node, manager):
     first, second = train_tiny(tmp_path, "encoder", 0), train_tiny(tmp_path, "no_encoder", 1)
     start_node("act_sim_node", "sim", SIM_PARAMS)
-    policy = start_node("act_policy_node", "policy", {"checkpoint": str(first), "autostart": "false"})
+    policy = start_node("act_policy_node", "policy", {"checkpoint": str(first), "autostart": "false",
+                                                      "execution": "chunked", "n_action_steps": 1})
     assert manager.state() == "unconfigured"
     assert manager.publishers("/joint_command") == 0      # nothing advertised before it can answer
     manager.reset()
@@ -115,14 +116,24 @@ def test_a_managed_policy_node_answers_only_when_active_and_serves_a_new_checkpo
     manager.spin(1.5)
     assert not manager.commands                            # inactive: still no answer
 
-    def answers(checkpoint, episode):
+    def answers(checkpoint, episode, not_checkpoint=None):
+        """The node's commands of `episode` are `checkpoint`'s: each step a fresh query (chunked,
+        one action per chunk), so any step whose observation this test received can be checked
+        alone (a busy test process may miss a sample the sim's depth-1 writer replaced)."""
         assert wait_for(lambda: (episode, STEPS - 1) in manager.commands, 60, manager.spin), policy.log()
-        reference = ActPolicy(str(checkpoint), execution=ExecutionConfig())
-        reference.reset()
+        reference = ActPolicy(str(checkpoint), execution=ExecutionConfig(mode="chunked", n_action_steps=1))
+        checked = 0
         for step in range(STEPS):
             key = (episode, step)
-            expected = reference.act(manager.qpos[key], {"top": manager.images[key]})
-            np.testing.assert_array_equal(manager.commands[key], expected)
+            if key in manager.qpos and key in manager.images and key in manager.commands:
+                reference.reset()
+                expected = reference.act(manager.qpos[key], {"top": manager.images[key]})
+                np.testing.assert_array_equal(manager.commands[key], expected)
+                if not_checkpoint is not None:   # and not the checkpoint served before
+                    other = ActPolicy(str(not_checkpoint), execution=ExecutionConfig(mode="chunked", n_action_steps=1))
+                    assert not np.array_equal(other.act(manager.qpos[key], {"top": manager.images[key]}), expected)
+                checked += 1
+        assert checked >= 1
 
     assert manager.transition("activate") and manager.state() == "active"
     answers(first, manager.reset())
@@ -139,7 +150,7 @@ def test_a_managed_policy_node_answers_only_when_active_and_serves_a_new_checkpo
     assert policy.proc.poll() is None and "configure failed" in policy.log()
     manager.set(checkpoint=str(second))
     assert manager.transition("configure") and manager.transition("activate")
-    answers(second, manager.reset())                       # the second checkpoint, same process
+    answers(second, manager.reset(), not_checkpoint=first)   # the second checkpoint, same process
     manager.set(numerics="native" if numerics.requested_profile() == "portable" else "portable")
     assert manager.transition("deactivate") and manager.transition("cleanup")
     assert not manager.transition("configure")             # kernels are fixed per process

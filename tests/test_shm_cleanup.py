@@ -52,7 +52,8 @@ def test_files_of_a_killed_node_are_removed_those_of_a_live_one_stay(tmp_path):
         dead.proc.send_signal(signal.SIGKILL)
         dead.proc.wait()
         assert all(os.path.exists(f) for f in dead_owned)   # kill -9 leaves them behind
-        removed = set(remove_dead_owner_shm())
+        assert not set(remove_dead_owner_shm()) & dead_owned   # just made: too young to judge
+        removed = set(remove_dead_owner_shm(min_age_s=0))
         assert dead_owned <= removed, (dead_owned, removed)
         assert not [f for f in dead_owned if os.path.exists(f)]
         assert not removed & live_owned and all(os.path.exists(f) for f in live_owned)
@@ -84,6 +85,10 @@ def test_lock_files_decide(tmp_path):
         "print('held', flush=True); time.sleep(60)\n")], stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "held"
+        assert remove_dead_owner_shm(str(tmp_path)) == []   # all just written: too young to judge
+        old = time.time() - 60
+        for name in names:
+            os.utime(tmp_path / name, (old, old))
         removed = sorted(os.path.basename(p) for p in remove_dead_owner_shm(str(tmp_path)))
     finally:
         holder.kill()

@@ -241,13 +241,28 @@ def _mapped_below(folder: str) -> set:
     return mapped
 
 
-def remove_dead_owner_shm(shm_dir: str = SHM_DIR) -> list:
+#: Files modified (created, resized, written) this recently are never taken for a dead owner's:
+#: a participant creates its segment before it takes the segment's lock, and on a busy machine
+#: that window is long enough for a sweep to remove a live process's segment (its peers hang).
+SHM_MIN_AGE_S = 10.0
+
+
+def _young(path: str, min_age_s: float) -> bool:
+    try:
+        info = os.stat(path)
+    except OSError:
+        return True   # gone, or not ours to judge
+    return time.time() - info.st_mtime < min_age_s   # creation and ftruncate set it
+
+
+def remove_dead_owner_shm(shm_dir: str = SHM_DIR, min_age_s: float = SHM_MIN_AGE_S) -> list:
     """Remove the Fast DDS segments and ports in `shm_dir` whose owners died without cleaning
     up (kill -9, a lost Ray actor's nodes): those whose lock file no process holds (the test
     `fastdds shm clean` makes), and those without a lock file that no live process maps (a
     port whose listener closed while a dead sender still counted as its user). Each goes with
-    its lock file and, for a port, its mutex. Files of other users (not ours to unlink) stay.
-    Returns the removed paths."""
+    its lock file and, for a port, its mutex. Files of other users (not ours to unlink) stay,
+    and so do files touched in the last `min_age_s` seconds (SHM_MIN_AGE_S). Returns the
+    removed paths."""
     try:
         names = set(os.listdir(shm_dir))
     except OSError:
@@ -262,6 +277,8 @@ def remove_dead_owner_shm(shm_dir: str = SHM_DIR) -> list:
     if lockless:
         mapped = _mapped_below(shm_dir)
         dead += [(name, None) for name in lockless if os.path.join(shm_dir, name) not in mapped]
+    dead = [(base, lock) for base, lock in dead
+            if not any(_young(os.path.join(shm_dir, n), min_age_s) for n in (base, lock) if n and n in names)]
     removed = []
     for base, lock in dead:
         victims = [base, lock] + ([f"sem.{base}_mutex"] if base.startswith("fastrtps_port") else [])
