@@ -16,22 +16,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import pathlib
 import sys
 
 from act_policy_node.core.checkpoint import checkpoint_sha256  # the harness's identity hash
+from zoo_readme import _file_sha256  # scripts/ (this script's folder) is on sys.path
 
 SELECTIONS = ("best", "final")
-
-
-def _file_sha256(path: pathlib.Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def identity(stem: pathlib.Path) -> dict:

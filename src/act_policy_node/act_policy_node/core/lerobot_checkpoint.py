@@ -253,17 +253,23 @@ def lerobot_checkpoint_sha256(folder) -> str:
     return folder_sha256(folder, [CONFIG, WEIGHTS] + statistics_files(folder))
 
 
+def _folder_config(folder: Path):
+    """(config.json's mapping, its PolicyConfig) of a LeRobot checkpoint folder; raises
+    LeRobotCheckpointError for a folder that is not one or a config that does not read."""
+    if not is_lerobot_checkpoint(folder):
+        raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
+                                     f"({CONFIG} and {WEIGHTS} expected)")
+    lr = read_json(folder / CONFIG)
+    return lr, policy_config(lr)
+
+
 def check_lerobot_folder(folder) -> PolicyConfig:
     """What load_lerobot_checkpoint refuses that can be checked without reading the weights:
     config.json (bounded JSON, `policy_config`), the pipelines (steps, eps) and, in the
     processor layout, every statistic. Returns the PolicyConfig; raises LeRobotCheckpointError.
     (The pre-0.4 layout's statistics live in model.safetensors: checked when it is loaded.)"""
     folder = Path(folder)
-    if not is_lerobot_checkpoint(folder):
-        raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
-                                     f"({CONFIG} and {WEIGHTS} expected)")
-    lr = read_json(folder / CONFIG)
-    cfg = policy_config(lr)
+    lr, cfg = _folder_config(folder)
     if (folder / PREPROCESSOR).is_file():
         read_statistics(folder, lr, cfg.camera_names, {})
     return cfg
@@ -277,11 +283,7 @@ def load_lerobot_checkpoint(folder, device: str = "cpu",
     Raises LeRobotCheckpointError (a ValueError) in one line for anything unusable.
     """
     folder = Path(folder)
-    if not is_lerobot_checkpoint(folder):
-        raise LeRobotCheckpointError(f"{folder}: not a LeRobot checkpoint folder "
-                                     f"({CONFIG} and {WEIGHTS} expected)")
-    lr = read_json(folder / CONFIG)
-    cfg = policy_config(lr)
+    lr, cfg = _folder_config(folder)
     if cameras is not None and set(cfg.camera_names) - set(cameras):
         raise LeRobotCheckpointError(f"{folder}: needs camera(s) {sorted(set(cfg.camera_names) - set(cameras))}"
                                      f", available {sorted(cameras)}")
